@@ -1,0 +1,205 @@
+"""Ownship kinematics per configuration: vertical take-off, cruise, bounded turns, hover, landing.
+
+A point-mass model with the limits of Island 2: horizontal speed changes at most
+``accel_m_s2`` / ``decel_m_s2``, course changes at the configuration's turn rate (fixed heading
+rate for the multicopter, g tan(bank) / V for the winged ones), vertical speed at most the climb
+and descent rates. Guidance is a small set of modes that mirror what an autopilot does in
+mission and guided flight; the CAS's manoeuvre requests map onto them one to one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uamcas_mav.core.inputs import OwnState
+from uamcas_mav.islands.configurations import Configuration
+
+Mode = Literal["landed", "takeoff", "route", "hover", "heading", "offset", "goto", "land"]
+_ARRIVE_M = 3.0  # a waypoint reached when this close (final approach) or at the turn lead
+
+
+@dataclass
+class OwnshipState:
+    t_s: float
+    x_m: float
+    y_m: float
+    z_m: float
+    speed_m_s: float
+    course_rad: float
+    vz_m_s: float
+
+
+class Ownship:
+    """One simulated ownship following a route in the mission frame, or guided targets."""
+
+    def __init__(
+        self,
+        config: Configuration,
+        route_xy_m: NDArray[np.float64],
+        cruise_alt_m: float,
+        ground_z_m: float = 0.0,
+        destination_z_m: float = 0.0,
+    ) -> None:
+        """``ground_z_m`` / ``destination_z_m``: ground height of the start / the route's end in the frame."""
+        self.config = config
+        self.route = np.asarray(route_xy_m, float)
+        self.cruise_alt_m = cruise_alt_m
+        x, y = self.route[0]
+        course = math.atan2(self.route[1, 0] - x, self.route[1, 1] - y) % (2 * math.pi)
+        self.s = OwnshipState(0.0, float(x), float(y), ground_z_m, 0.0, course, 0.0)
+        self.mode: Mode = "landed"
+        self.wp = 1  # index of the route point being flown to
+        self.target_alt_m = cruise_alt_m
+        self.target_course_rad = course
+        self.offset_m = 0.0
+        self.goto_xy: tuple[float, float] | None = None
+        self.land_z_m = ground_z_m
+        self.destination_z_m = destination_z_m
+        self.takeoff_s: float | None = None
+        self.touchdown_s: float | None = None
+        self.path_length_m = 0.0
+        self.hover_time_s = 0.0
+
+    # ------------------------------------------------------------- commands
+    def depart(self, t_s: float) -> None:
+        self.mode = "takeoff"
+        self.takeoff_s = t_s
+        self.target_alt_m = self.cruise_alt_m
+
+    def hover(self, alt_m: float | None = None) -> None:
+        self.mode = "hover"
+        self.target_alt_m = self.s.z_m if alt_m is None else alt_m
+
+    def fly_heading(self, course_rad: float) -> None:
+        self.mode = "heading"
+        self.target_course_rad = course_rad
+
+    def fly_offset(self, offset_m: float) -> None:
+        """Fly parallel to the current leg, ``offset_m`` to its right (negative: left)."""
+        self.mode = "offset"
+        self.offset_m = offset_m
+
+    def goto(self, x_m: float, y_m: float, land_z_m: float) -> None:
+        self.mode = "goto"
+        self.goto_xy = (x_m, y_m)
+        self.land_z_m = land_z_m
+
+    def resume(self) -> None:
+        self.mode = "route"
+        self.target_alt_m = self.cruise_alt_m
+
+    @property
+    def landed(self) -> bool:
+        return self.touchdown_s is not None
+
+    def own_state(self) -> OwnState:
+        s = self.s
+        b = self.route[self.wp]
+        resume = math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
+        return OwnState(
+            s.t_s,
+            s.x_m,
+            s.y_m,
+            s.z_m,
+            s.speed_m_s * math.sin(s.course_rad),
+            s.speed_m_s * math.cos(s.course_rad),
+            s.vz_m_s,
+            s.course_rad,
+            self.mode == "landed",
+            resume,
+        )
+
+    # ------------------------------------------------------------- dynamics
+    def step(self, dt_s: float) -> None:
+        s, c = self.s, self.config
+        target_speed, target_course = self._guidance()
+        if self.mode == "landed":
+            s.t_s += dt_s
+            return
+        # Horizontal speed and course, rate-limited.
+        dv = _clip(target_speed - s.speed_m_s, -c.decel_m_s2 * dt_s, c.accel_m_s2 * dt_s)
+        s.speed_m_s = max(0.0, s.speed_m_s + dv)
+        if s.speed_m_s > 0.1:
+            rate = c.turn_rate_rad_s(s.speed_m_s) * dt_s
+            turn = (target_course - s.course_rad + math.pi) % (2 * math.pi) - math.pi
+            s.course_rad = (s.course_rad + _clip(turn, -rate, rate)) % (2 * math.pi)
+        # Vertical: approach the target altitude at the climb / descent limits.
+        dz = self.target_alt_m - s.z_m
+        s.vz_m_s = _clip(dz / dt_s, -c.descent_m_s, c.climb_m_s) if abs(dz) > 1e-6 else 0.0
+        x0, y0, z0 = s.x_m, s.y_m, s.z_m
+        s.x_m += s.speed_m_s * math.sin(s.course_rad) * dt_s
+        s.y_m += s.speed_m_s * math.cos(s.course_rad) * dt_s
+        s.z_m += s.vz_m_s * dt_s
+        s.t_s += dt_s
+        self.path_length_m += math.dist((x0, y0, z0), (s.x_m, s.y_m, s.z_m))
+        if self.mode == "hover" and s.speed_m_s < 1.0:
+            self.hover_time_s += dt_s
+        self._transitions()
+
+    def _guidance(self) -> tuple[float, float]:
+        """(target speed, target course) for the current mode."""
+        s, c = self.s, self.config
+        if self.mode in ("landed", "takeoff", "hover", "land"):
+            return 0.0, s.course_rad
+        if self.mode == "heading":
+            return c.cruise_m_s, self.target_course_rad
+        if self.mode == "goto":
+            assert self.goto_xy is not None
+            return self._approach(*self.goto_xy)
+        a, b = self.route[self.wp - 1], self.route[self.wp]
+        if self.mode == "offset":
+            leg = math.atan2(b[0] - a[0], b[1] - a[1])
+            # Cross-track position, + right of the leg; steer at most 30 deg to reach the offset.
+            along = np.array([math.sin(leg), math.cos(leg)])
+            right = np.array([along[1], -along[0]])
+            xt = float(np.dot(np.array([s.x_m, s.y_m]) - a, right))
+            correction = _clip((self.offset_m - xt) / 500.0, -1.0, 1.0) * math.radians(30.0)
+            return c.cruise_m_s, (leg + correction) % (2 * math.pi)
+        final = self.wp == len(self.route) - 1
+        if final:
+            return self._approach(float(b[0]), float(b[1]))
+        return c.cruise_m_s, math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
+
+    def _approach(self, x: float, y: float) -> tuple[float, float]:
+        """Fly to a point and stop on it with bounded deceleration."""
+        s, c = self.s, self.config
+        d = math.hypot(x - s.x_m, y - s.y_m)
+        speed = min(c.cruise_m_s, math.sqrt(2.0 * c.decel_m_s2 * max(d - _ARRIVE_M / 2, 0.0)))
+        course = math.atan2(x - s.x_m, y - s.y_m) % (2 * math.pi) if d > 0.5 else s.course_rad
+        return speed, course
+
+    def _transitions(self) -> None:
+        s = self.s
+        if self.mode == "takeoff" and s.z_m >= self.cruise_alt_m - 0.01:
+            self.mode = "route"
+        elif self.mode in ("route", "offset"):
+            b = self.route[self.wp]
+            d = math.hypot(b[0] - s.x_m, b[1] - s.y_m)
+            final = self.wp == len(self.route) - 1
+            if final and d < _ARRIVE_M and s.speed_m_s < 0.5:
+                self._start_landing(self.destination_z_m)
+            elif not final and d < max(2.0 * s.speed_m_s, 30.0):
+                self.wp += 1
+        elif self.mode == "goto":
+            assert self.goto_xy is not None
+            if math.hypot(self.goto_xy[0] - s.x_m, self.goto_xy[1] - s.y_m) < _ARRIVE_M and s.speed_m_s < 0.5:
+                self._start_landing(self.land_z_m)
+        elif self.mode == "land" and s.z_m <= self.target_alt_m + 0.01:
+            s.z_m = self.target_alt_m
+            s.speed_m_s = 0.0
+            s.vz_m_s = 0.0
+            self.mode = "landed"
+            self.touchdown_s = s.t_s
+
+    def _start_landing(self, z_m: float) -> None:
+        self.mode = "land"
+        self.target_alt_m = z_m
+
+
+def _clip(value: float, low: float, high: float) -> float:
+    return low if value < low else high if value > high else value

@@ -1,0 +1,5 @@
+import sys
+
+from uamcas_mav.cli import main
+
+sys.exit(main())

@@ -1,0 +1,31 @@
+"""The ``uamcas`` command. Sub-commands live beside the code they drive (``uamcas_mav/tools``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from uamcas_mav import __version__
+from uamcas_mav.errors import UamcasError
+from uamcas_mav.tools import decide
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="uamcas", description="UAM-CAS collision avoidance for eVTOL air taxis")
+    parser.add_argument("--version", action="version", version=f"uamcas {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+    decide.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except UamcasError as exc:
+        print(f"uamcas: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

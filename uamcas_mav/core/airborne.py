@@ -1,0 +1,437 @@
+"""The airborne phase of UAM-CAS (SPEC section 3): tracks in, manoeuvre requests and alerts out.
+
+One ``AirborneEngine`` per flight. ``step`` is pure apart from the engine's own state: the same
+sequence of inputs gives the same outputs, and nothing here reads a clock or touches I/O.
+Escalation is immediate; de-escalation waits ``clear_hold_s`` (tactical), ``health_check_s``
+(emergency) or ``recovery_s`` (recovering), so a track on the edge of an envelope cannot make
+the phase flap.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Literal
+
+import numpy as np
+
+from uamcas_mav.core.direction import Geometry, classify
+from uamcas_mav.core.inputs import OwnState, TrackBatch
+from uamcas_mav.core.outputs import Alert, AlertLevel, DivertTo, Manoeuvre, ResumeRoute
+from uamcas_mav.core.phases import Phase, PhaseChange, check_transition
+from uamcas_mav.core.tactics import FALLBACKS, Action, Rule, build, conflicts, predicted_velocity, rule_for
+from uamcas_mav.core.tracks import TrackTable
+from uamcas_mav.errors import EngineInputError, TimeWentBackwards
+from uamcas_mav.geo.cpa import cpa
+from uamcas_mav.islands import Islands
+from uamcas_mav.islands.configurations import CAUTION, COLLISION, NONE, WARNING, Envelope
+
+Health = Literal["ok", "degraded"]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    t_s: float
+    phase: Phase
+    health: Health
+    manoeuvres: tuple[Manoeuvre, ...]
+    alerts: tuple[Alert, ...]
+    phase_changes: tuple[PhaseChange, ...]
+    driving_track: int | None
+    live_tracks: int
+    counters: Mapping[str, int]
+
+    @property
+    def clear(self) -> bool:
+        """Clear of conflict *and* able to tell: a degraded CAS is never clear."""
+        return self.health == "ok" and self.phase is Phase.CLEAR
+
+
+@dataclass
+class _Encounter:
+    """The track that drives the manoeuvre, with its class and direction latched when first planned."""
+
+    track_id: int
+    class_name: str
+    geometry: Geometry
+    rule: Rule
+    action: Action
+    action_since_s: float
+    stage: Literal["tactical", "emergency"]
+
+
+@dataclass
+class _Out:
+    manoeuvres: list[Manoeuvre] = field(default_factory=list)
+    alerts: list[Alert] = field(default_factory=list)
+    changes: list[PhaseChange] = field(default_factory=list)
+
+
+class AirborneEngine:
+    def __init__(self, islands: Islands, configuration: str) -> None:
+        if configuration not in islands.configurations.by_name:
+            raise EngineInputError(
+                f"unknown configuration {configuration!r} (one of {', '.join(islands.configurations.by_name)})"
+            )
+        self._islands = islands
+        self._cfg = islands.configurations[configuration]
+        self._params = islands.manoeuvres.airborne
+        self._direction = islands.manoeuvres.direction
+        self._tracking = islands.intruders.tracking
+        self._class_names = {c.code: c.name for c in islands.intruders.classes.values()}
+        self._tracks = TrackTable(islands.intruders)
+        self._phase = Phase.CLEAR
+        self._health: Health = "ok"
+        self._last_t = -math.inf
+        self._encounter: _Encounter | None = None
+        self._diverting: DivertTo | None = None
+        self._clear_since: float | None = None  # tactical: no caution threat since
+        self._safe_since: float | None = None  # emergency: outside every warning envelope since
+        self._recover_since: float | None = None
+        self._in_collision: set[int] = set()
+        self.collision_events = 0
+
+    @property
+    def phase(self) -> Phase:
+        return self._phase
+
+    @property
+    def tracks(self) -> TrackTable:
+        return self._tracks
+
+    def envelope_for(self, own: OwnState) -> Envelope:
+        """Forward-flight envelope, or the vertical-flight one while (nearly) hovering (SPEC Island 2)."""
+        if own.ground_speed_m_s < self._islands.configurations.hover_speed_m_s:
+            return self._islands.configurations.vertical_envelope
+        return self._cfg.envelope
+
+    # ------------------------------------------------------------------ step
+    def step(self, now_s: float, own: OwnState, tracks: TrackBatch | None = None) -> StepResult:
+        if not math.isfinite(now_s):
+            raise EngineInputError(f"step time must be finite, got {now_s}")
+        if now_s < self._last_t:
+            raise TimeWentBackwards(f"step at {now_s} s after a step at {self._last_t} s")
+        self._last_t = now_s
+        out = _Out()
+        if tracks is not None:
+            self._tracks.ingest(tracks, now_s)
+        self._tracks.expire(now_s)
+
+        own_ok = own.valid and now_s - own.t_s <= self._tracking.own_state_max_age_s and own.t_s <= now_s
+        if not own_ok:
+            if self._health == "ok":
+                out.alerts.append(Alert(now_s, AlertLevel.DEGRADED, "no valid, current own position and velocity"))
+            self._health = "degraded"
+            self._tracks.drops["degraded_steps"] += 1
+            return self._result(now_s, out)
+        if self._health == "degraded":
+            out.alerts.append(Alert(now_s, AlertLevel.INFO, "own state valid again"))
+            self._health = "ok"
+        if not own.on_ground:
+            self._airborne(now_s, own, out)
+        return self._result(now_s, out)
+
+    def _result(self, now_s: float, out: _Out) -> StepResult:
+        enc = self._encounter
+        return StepResult(
+            now_s,
+            self._phase,
+            self._health,
+            tuple(out.manoeuvres),
+            tuple(out.alerts),
+            tuple(out.changes),
+            enc.track_id if enc else None,
+            self._tracks.size,
+            MappingProxyType(dict(self._tracks.drops)),
+        )
+
+    def _go(self, now_s: float, target: Phase, track_id: int | None, reason: str, out: _Out) -> None:
+        if target is self._phase:
+            return
+        check_transition(self._phase, target)
+        out.changes.append(PhaseChange(now_s, self._phase, target, track_id, reason))
+        self._phase = target
+
+    # ------------------------------------------------------------------ airborne logic
+    def _airborne(self, now_s: float, own: OwnState, out: _Out) -> None:
+        T = self._tracks
+        env = self.envelope_for(own)
+        own_pos, own_vel = own.position(), own.velocity()
+        if T.size:
+            pos = T.pos + T.vel * (now_s - T.t_obs)[:, None]
+            rel = pos - own_pos
+            relv = T.vel - own_vel
+            horiz = np.hypot(rel[:, 0], rel[:, 1])
+            rng = np.maximum(np.hypot(horiz, rel[:, 2]), 1e-9)
+            range_rate = np.einsum("ij,ij->i", rel, relv) / rng
+            level = env.levels(horiz, rel[:, 2])
+            diverging = range_rate > self._params.closing_tolerance_m_s
+            threat = np.where((level == CAUTION) & diverging, NONE, level)
+            trusted = now_s - T.first_seen >= self._tracking.detect_window_s
+        else:
+            pos = rel = np.zeros((0, 3))
+            horiz = rng = np.zeros(0)
+            threat = np.zeros(0, np.int8)
+            trusted = np.zeros(0, bool)
+
+        self._record_collisions(now_s, T.track_id[threat == COLLISION], out)
+        urgency = threat * 1e9 - rng
+        top = int(np.argmax(urgency)) if T.size else -1
+        top_level = int(threat[top]) if T.size else NONE
+
+        if top_level >= WARNING:
+            self._emergency(now_s, own, top, top_level, pos, env, out)
+            return
+        if self._phase in (Phase.EMERGENCY, Phase.COLLISION):
+            self._after_emergency(now_s, own, out)
+            return
+
+        trusted_threat = (threat >= CAUTION) & trusted
+        if trusted_threat.any():
+            i = int(np.argmax(np.where(trusted_threat, urgency, -np.inf)))
+            self._tactical(now_s, own, i, pos, env, out)
+            return
+        pending = self._pending_detect(threat, trusted, rel, own_vel, env)
+        if self._phase is Phase.TACTICAL:
+            if self._threat_after_resume(own, pos):
+                self._clear_since = None
+                return
+            self._clear_since = now_s if self._clear_since is None else self._clear_since
+            if now_s - self._clear_since >= self._params.clear_hold_s:
+                self._clear_of_conflict(now_s, out)
+            return
+        if pending is not None:
+            if self._phase in (Phase.CLEAR, Phase.RECOVERING, Phase.DIVERTING):
+                self._go(now_s, Phase.DETECT, int(T.track_id[pending]), "new track closing: observing", out)
+            return
+        if self._phase is Phase.DETECT:
+            base = Phase.DIVERTING if self._diverting else Phase.CLEAR
+            self._go(now_s, base, None, "no track needs avoiding", out)
+        elif self._phase is Phase.RECOVERING:
+            self._recover_since = now_s if self._recover_since is None else self._recover_since
+            if now_s - self._recover_since >= self._params.recovery_s:
+                self._go(now_s, Phase.CLEAR, None, "back on the route", out)
+                self._recover_since = None
+
+    def _threat_after_resume(self, own: OwnState, pos: np.ndarray) -> bool:
+        """Would a track be a threat once the ownship resumes its route?
+
+        Judged from the resumed state (cruise altitude, cruise speed along the course to the
+        active waypoint) with the forward-flight envelope: judged from a hover with the small
+        vertical-flight envelope, the ownship would resume, climb or accelerate into the same
+        track and flap between tactical and recovering.
+        """
+        if pos.shape[0] == 0:
+            return False
+        env = self._cfg.envelope
+        rc = own.resume_course_rad
+        course = rc if rc is not None and math.isfinite(rc) else own.heading_rad
+        p_res = np.array([own.x_m, own.y_m, self._islands.geography.cruise_altitude_m])
+        v_res = np.array([math.sin(course), math.cos(course), 0.0]) * self._cfg.cruise_m_s
+        rel = pos - p_res
+        relv = self._tracks.vel - v_res
+        horiz = np.hypot(rel[:, 0], rel[:, 1])
+        inside = (horiz <= env.caution_m) & (np.abs(rel[:, 2]) <= env.caution_half_height_m)
+        rate = np.einsum("ij,ij->i", rel, relv) / np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
+        if (inside & (rate <= self._params.closing_tolerance_m_s)).any():
+            return True
+        c = cpa(rel, relv, self._params.conflict_horizon_s)
+        return bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
+
+    def _pending_detect(
+        self, threat: np.ndarray, trusted: np.ndarray, rel: np.ndarray, own_vel: np.ndarray, env: Envelope
+    ) -> int | None:
+        """An untrusted track already inside the caution envelope, or on a course to pass inside it."""
+        untrusted = np.flatnonzero(~trusted)
+        if untrusted.size == 0:
+            return None
+        inside = threat[untrusted] >= CAUTION
+        c = cpa(rel[untrusted], self._tracks.vel[untrusted] - own_vel)
+        entering = (c.horizontal_m <= env.caution_m) & (c.vertical_m <= env.caution_half_height_m) & (c.t_s > 0)
+        hit = np.flatnonzero(inside | entering)
+        return int(untrusted[hit[0]]) if hit.size else None
+
+    def _record_collisions(self, now_s: float, ids: np.ndarray, out: _Out) -> None:
+        inside = {int(i) for i in ids}
+        for tid in sorted(inside - self._in_collision):
+            self.collision_events += 1
+            out.alerts.append(Alert(now_s, AlertLevel.COLLISION, "track inside the collision envelope (NMAC)", tid))
+        self._in_collision = inside
+
+    # ------------------------------------------------------------------ branches
+    def _encounter_for(self, now_s: float, own: OwnState, i: int) -> _Encounter:
+        """The latched encounter for row ``i``'s track, or a new one classified now."""
+        T = self._tracks
+        tid = int(T.track_id[i])
+        if self._encounter is not None and self._encounter.track_id == tid:
+            return self._encounter
+        rel = T.pos[i] + T.vel[i] * (now_s - T.t_obs[i]) - own.position()
+        geometry = classify(
+            own.course_rad, float(rel[0]), float(rel[1]), float(T.vel[i, 0]), float(T.vel[i, 1]), self._direction
+        )
+        class_name = self._class_names[T.class_code_of(i)]
+        rule = rule_for(class_name, geometry, self._cfg)
+        return _Encounter(tid, class_name, geometry, rule, rule.tactical, now_s, "tactical")
+
+    def _tactical(self, now_s: float, own: OwnState, i: int, pos: np.ndarray, env: Envelope, out: _Out) -> None:
+        self._clear_since = None
+        enc = self._encounter_for(now_s, own, i)
+        if self._phase is Phase.TACTICAL and self._encounter is enc:
+            self._hover_timeout(now_s, own, i, pos, env, out)
+            return
+        self._go(
+            now_s,
+            Phase.TACTICAL,
+            enc.track_id,
+            f"{enc.class_name} from {enc.geometry.direction.value} inside caution envelope",
+            out,
+        )
+        out.alerts.append(
+            Alert(
+                now_s,
+                AlertLevel.CAUTION,
+                f"{enc.class_name} {enc.geometry.direction.value} (rows {enc.rule.row})",
+                enc.track_id,
+            )
+        )
+        self._fly(now_s, own, enc, enc.rule.tactical, i, pos, env, out)
+
+    def _hover_timeout(self, now_s: float, own: OwnState, i: int, pos: np.ndarray, env: Envelope, out: _Out) -> None:
+        """The paper's open question: after a hover time-out, avoid by a heading change instead."""
+        enc = self._encounter
+        limit = self._params.hover_timeout_s
+        if enc is None or limit is None or enc.action not in ("hover", "descend_and_hover"):
+            return
+        if now_s - enc.action_since_s < limit:
+            return
+        away: Action = "turn_left" if enc.geometry.relative_bearing_rad > 0 else "turn_right"
+        out.alerts.append(
+            Alert(now_s, AlertLevel.INFO, f"hover time-out after {limit:.0f} s: heading change", enc.track_id)
+        )
+        self._fly(now_s, own, enc, away, i, pos, env, out)
+
+    def _emergency(
+        self, now_s: float, own: OwnState, i: int, level: int, pos: np.ndarray, env: Envelope, out: _Out
+    ) -> None:
+        self._safe_since = None
+        tid = int(self._tracks.track_id[i])
+        if level == COLLISION:
+            self._go(now_s, Phase.COLLISION, tid, "track inside the collision envelope", out)
+        elif self._phase is Phase.COLLISION:
+            self._go(now_s, Phase.EMERGENCY, tid, "out of the collision envelope, still inside warning", out)
+        enc = self._encounter_for(now_s, own, i)
+        if enc.stage == "emergency" and self._encounter is enc:
+            return
+        if level < COLLISION:
+            self._go(now_s, Phase.EMERGENCY, tid, f"{enc.class_name} inside warning envelope", out)
+        out.alerts.append(
+            Alert(
+                now_s,
+                AlertLevel.WARNING,
+                f"{enc.class_name} {enc.geometry.direction.value}: emergency {enc.rule.emergency}",
+                tid,
+            )
+        )
+        enc.stage = "emergency"
+        self._fly(now_s, own, enc, enc.rule.emergency, i, pos, env, out)
+
+    def _after_emergency(self, now_s: float, own: OwnState, out: _Out) -> None:
+        """Outside every warning envelope: after the health check, divert to the nearest vertiport."""
+        if self._phase is Phase.COLLISION:
+            self._go(now_s, Phase.EMERGENCY, None, "out of the collision envelope", out)
+        self._safe_since = now_s if self._safe_since is None else self._safe_since
+        if now_s - self._safe_since < self._params.health_check_s:
+            return
+        port = self._islands.geography.nearest_vertiport(own.x_m, own.y_m)
+        tid = self._encounter.track_id if self._encounter else None
+        self._diverting = DivertTo(
+            now_s, tid, "emergency: all-systems check done, nearest vertiport", port.key, port.lat_deg, port.lon_deg
+        )
+        self._go(now_s, Phase.DIVERTING, tid, f"diverting to {port.key} {port.name}", out)
+        out.manoeuvres.append(self._diverting)
+        out.alerts.append(Alert(now_s, AlertLevel.INFO, f"diverting to {port.key} {port.name}", tid))
+        self._encounter = None
+        self._safe_since = None
+
+    def _clear_of_conflict(self, now_s: float, out: _Out) -> None:
+        tid = self._encounter.track_id if self._encounter else None
+        self._encounter = None
+        self._clear_since = None
+        if self._diverting is not None:
+            self._go(now_s, Phase.DIVERTING, tid, "clear of conflict: continuing the diversion", out)
+            d = self._diverting
+            out.manoeuvres.append(
+                DivertTo(now_s, tid, "clear of conflict: continue diversion", d.vertiport, d.lat_deg, d.lon_deg)
+            )
+            return
+        self._go(now_s, Phase.RECOVERING, tid, "clear of conflict", out)
+        self._recover_since = None
+        out.manoeuvres.append(ResumeRoute(now_s, tid, "clear of conflict: rejoin the route"))
+
+    # ------------------------------------------------------------------ manoeuvre choice
+    def _fly(
+        self,
+        now_s: float,
+        own: OwnState,
+        enc: _Encounter,
+        action: Action,
+        i: int,
+        pos: np.ndarray,
+        env: Envelope,
+        out: _Out,
+    ) -> None:
+        """Request ``action`` unless it steers into another track's warning envelope (SPEC 3.7)."""
+        others = np.arange(self._tracks.size) != i
+        o_pos, o_vel = pos[others], self._tracks.vel[others]
+        own_pos = own.position()
+        chosen: Action | None = None
+        best: tuple[float, Action] | None = None
+        for candidate in (action, *[a for a in FALLBACKS if a != action]):
+            vel = predicted_velocity(candidate, own, self._cfg, self._params)
+            bad = conflicts(vel, own_pos, o_pos, o_vel, env, self._params.conflict_horizon_s)
+            if not bad.any():
+                chosen = candidate
+                break
+            margin = float(cpa(o_pos - own_pos, o_vel - vel, self._params.conflict_horizon_s).distance_m.min())
+            if best is None or margin > best[0]:
+                best = (margin, candidate)
+        if chosen is None:
+            assert best is not None
+            chosen = best[1]
+            out.alerts.append(
+                Alert(
+                    now_s,
+                    AlertLevel.WARNING,
+                    f"every manoeuvre enters another warning envelope: flying {chosen}",
+                    enc.track_id,
+                )
+            )
+        elif chosen != action:
+            out.alerts.append(
+                Alert(
+                    now_s,
+                    AlertLevel.INFO,
+                    f"{action} would enter another track's warning envelope: flying {chosen}",
+                    enc.track_id,
+                )
+            )
+        enc.action, enc.action_since_s = chosen, now_s
+        self._encounter = enc
+        reason = f"{enc.stage} rows {enc.rule.row}: {enc.class_name} {enc.geometry.direction.value}"
+        track_z = float(pos[i, 2])
+        out.manoeuvres.append(
+            build(
+                chosen,
+                now_s,
+                own,
+                enc.track_id,
+                track_z,
+                reason,
+                self._cfg,
+                self._params,
+                env,
+                self._islands.geography.frame.origin_alt_amsl_m,
+            )
+        )

@@ -1,0 +1,63 @@
+"""Direction classes of a track relative to the ownship, and right of way per SERA.3210.
+
+SERA.3210(c): head-on, both alter heading to the right; converging, the aircraft that has the
+other on its right gives way; overtaking, the overtaken aircraft has right of way and the
+overtaking one keeps out of the way by altering heading to the right.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from uamcas_mav.geo.frame import course_of, wrap_pi
+from uamcas_mav.islands.manoeuvres import DirectionParams
+
+
+class Direction(enum.Enum):
+    RIGHT = "right"
+    LEFT = "left"
+    HEAD_ON = "head-on"
+    SAME = "same direction"
+
+
+@dataclass(frozen=True)
+class Geometry:
+    direction: Direction
+    ahead: bool  # the track is in front of the ownship's beam
+    relative_bearing_rad: float  # + to the right of the ownship's course
+
+
+def classify(
+    own_course_rad: float,
+    rel_x_m: float,
+    rel_y_m: float,
+    track_ve_m_s: float,
+    track_vn_m_s: float,
+    params: DirectionParams,
+) -> Geometry:
+    bearing = float(wrap_pi(float(course_of(rel_x_m, rel_y_m)) - own_course_rad))
+    ahead = abs(bearing) < math.pi / 2
+    speed = math.hypot(track_ve_m_s, track_vn_m_s)
+    if speed < params.stationary_speed_m_s:
+        # A hovering drone has no course: ahead of us it closes like a head-on one.
+        direction = Direction.HEAD_ON if ahead else (Direction.RIGHT if bearing > 0 else Direction.LEFT)
+        return Geometry(direction, ahead, bearing)
+    dpsi = abs(float(wrap_pi(float(course_of(track_ve_m_s, track_vn_m_s)) - own_course_rad)))
+    if dpsi >= params.head_on_min_rad:
+        direction = Direction.HEAD_ON
+    elif dpsi <= params.same_direction_max_rad:
+        direction = Direction.SAME
+    else:
+        direction = Direction.RIGHT if bearing > 0 else Direction.LEFT
+    return Geometry(direction, ahead, bearing)
+
+
+def intruder_has_right_of_way(geometry: Geometry) -> bool:
+    """SERA.3210 for the ownship's side of the encounter (head-on: neither, both turn right)."""
+    if geometry.direction is Direction.RIGHT:
+        return True
+    if geometry.direction is Direction.SAME:
+        return geometry.ahead  # we are overtaking it
+    return False

@@ -1,0 +1,147 @@
+"""Island 2: the four ownship configurations, their performance and safety envelopes."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uamcas_mav.islands.reader import Table, load_toml
+
+CONFIGURATION_NAMES = ("multicopter", "lift_cruise", "tilt_rotor", "vectored_thrust")
+G_M_S2 = 9.80665
+
+# Threat levels, ordered so that a larger number is more urgent.
+NONE, CAUTION, WARNING, COLLISION = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Concentric cylinders around the ownship: radius and vertical half-height per level.
+
+    ``shape`` is carried so that other shapes (the intersecting circles of forward flight
+    proposed in the earlier UAM-CAS work) can be added beside ``concentric``.
+    """
+
+    shape: Literal["concentric"]
+    caution_m: float
+    warning_m: float
+    collision_m: float
+    caution_half_height_m: float
+    warning_half_height_m: float
+    collision_half_height_m: float
+
+    def levels(self, horizontal_m: NDArray[np.float64], vertical_m: NDArray[np.float64]) -> NDArray[np.int8]:
+        """Innermost envelope each point is inside (NONE..COLLISION), vectorised."""
+        h, v = horizontal_m, np.abs(vertical_m)
+        level = np.zeros(h.shape, np.int8)
+        level[(h <= self.caution_m) & (v <= self.caution_half_height_m)] = CAUTION
+        level[(h <= self.warning_m) & (v <= self.warning_half_height_m)] = WARNING
+        level[(h <= self.collision_m) & (v <= self.collision_half_height_m)] = COLLISION
+        return level
+
+
+@dataclass(frozen=True)
+class Configuration:
+    name: str
+    number: int
+    example: str
+    winged: bool
+    cruise_m_s: float
+    climb_m_s: float
+    descent_m_s: float
+    accel_m_s2: float
+    decel_m_s2: float
+    heading_rate_rad_s: float | None  # multicopter: a heading-rate limit
+    max_bank_rad: float | None  # winged: bank-limited turns
+    head_on_tactic: Literal["descend_and_hover", "turn_right"]
+    envelope: Envelope
+
+    def turn_rate_rad_s(self, speed_m_s: float) -> float:
+        """Heading rate available at a speed: fixed (multicopter) or g tan(bank) / V (winged)."""
+        if self.max_bank_rad is None:
+            assert self.heading_rate_rad_s is not None
+            return self.heading_rate_rad_s
+        limit = self.heading_rate_rad_s if self.heading_rate_rad_s is not None else math.radians(30.0)
+        return min(limit, G_M_S2 * math.tan(self.max_bank_rad) / max(speed_m_s, 1.0))
+
+
+@dataclass(frozen=True)
+class Configurations:
+    by_name: dict[str, Configuration]
+    vertical_envelope: Envelope
+    hover_speed_m_s: float
+
+    def __getitem__(self, name: str) -> Configuration:
+        return self.by_name[name]
+
+
+def _envelope(t: Table) -> Envelope:
+    shape = t.str("shape", choices=("concentric",))
+    env = Envelope(
+        shape=shape,  # type: ignore[arg-type]  # checked by choices
+        caution_m=t.float("caution_m", min=0.0, exclusive_min=True),
+        warning_m=t.float("warning_m", min=0.0, exclusive_min=True),
+        collision_m=t.float("collision_m", min=0.0, exclusive_min=True),
+        caution_half_height_m=t.float("caution_half_height_m", min=0.0, exclusive_min=True),
+        warning_half_height_m=t.float("warning_half_height_m", min=0.0, exclusive_min=True),
+        collision_half_height_m=t.float("collision_half_height_m", min=0.0, exclusive_min=True),
+    )
+    if not env.caution_m > env.warning_m > env.collision_m:
+        raise t.error(
+            "caution_m",
+            "radii not nested: need caution_m > warning_m > collision_m, got "
+            f"{env.caution_m} / {env.warning_m} / {env.collision_m}",
+        )
+    if not env.caution_half_height_m >= env.warning_half_height_m >= env.collision_half_height_m:
+        raise t.error("caution_half_height_m", "half-heights not nested: need caution >= warning >= collision")
+    t.done()
+    return env
+
+
+def load_configurations(path: Path) -> Configurations:
+    root = Table(load_toml(path), str(path))
+    by_name: dict[str, Configuration] = {}
+    for name, t in root.tables("configurations"):
+        if name not in CONFIGURATION_NAMES:
+            raise t.error("", f"unknown configuration {name!r} (one of {', '.join(CONFIGURATION_NAMES)})")
+        winged = t.has("max_bank_deg")
+        heading_rate = (
+            t.float("heading_rate_deg_s", min=0.0, exclusive_min=True)
+            if (t.has("heading_rate_deg_s") or not winged)
+            else None
+        )
+        bank = t.float("max_bank_deg", min=0.0, max=60.0, exclusive_min=True) if winged else None
+        if t.bool("winged") != winged:
+            raise t.error(
+                "winged", "a winged configuration turns by max_bank_deg, a wingless one by heading_rate_deg_s"
+            )
+        by_name[name] = Configuration(
+            name=name,
+            number=t.int("number", min=1),
+            example=t.str("example", default=""),
+            winged=winged,
+            cruise_m_s=t.float("cruise_m_s", min=0.0, max=150.0, exclusive_min=True),
+            climb_m_s=t.float("climb_m_s", min=0.0, max=20.0, exclusive_min=True),
+            descent_m_s=t.float("descent_m_s", min=0.0, max=20.0, exclusive_min=True),
+            accel_m_s2=t.float("accel_m_s2", min=0.0, max=20.0, exclusive_min=True),
+            decel_m_s2=t.float("decel_m_s2", min=0.0, max=20.0, exclusive_min=True),
+            heading_rate_rad_s=None if heading_rate is None else math.radians(heading_rate),
+            max_bank_rad=None if bank is None else math.radians(bank),
+            head_on_tactic=t.str("head_on_tactic", choices=("descend_and_hover", "turn_right")),  # type: ignore[arg-type]
+            envelope=_envelope(t.table("envelope")),
+        )
+        t.done()
+    missing = [n for n in CONFIGURATION_NAMES if n not in by_name]
+    if missing:
+        raise root.error("configurations", f"missing configuration(s): {', '.join(missing)}")
+    v = root.table("vertical_flight")
+    envelope_of = v.str("envelope_of", choices=tuple(by_name))
+    hover_speed = v.float("hover_speed_m_s", min=0.0, exclusive_min=True)
+    v.done()
+    root.done()
+    return Configurations(by_name, by_name[envelope_of].envelope, hover_speed)

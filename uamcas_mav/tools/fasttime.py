@@ -1,0 +1,324 @@
+"""Fly a scenario in process, faster than real time: engine + ownship kinematics + intruders + sensor.
+
+No MAVLink here: this is the adapter that drives the pure core directly, for ``uamcas decide``
+and for tests. Metrics come from ground truth (the intruder set and the ownship), never from
+the sensor tracks the engine sees.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim_vehicles.intruders import BEHAVIOURS, IntruderSet, IntruderSpec
+from sim_vehicles.ownship import Ownship
+from sim_vehicles.sensor import SensorModel, sense
+from uamcas_mav.core.airborne import AirborneEngine, StepResult
+from uamcas_mav.core.ground import DepartureCheck
+from uamcas_mav.core.outputs import (
+    Continue,
+    DepartOnRoute,
+    DescendAndHover,
+    DivertTo,
+    Hover,
+    Manoeuvre,
+    ParallelOffset,
+    Postpone,
+    ResumeRoute,
+    TurnTo,
+)
+from uamcas_mav.geo.cpa import cpa
+from uamcas_mav.islands import Islands
+from uamcas_mav.scenario import Encounter, Scenario
+
+_DIRECTION_OFFSET_RAD = {"head-on": math.pi, "right": -math.pi / 2, "left": math.pi / 2, "same-direction": 0.0}
+_GROUND_CHECK_DT_S = 1.0
+
+
+@dataclass(frozen=True)
+class Event:
+    t_s: float
+    phase: str
+    action: str
+    track: int | None
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    scenario: str
+    configuration: str
+    cas: bool
+    mode: str
+    seed: int
+    route: str | None
+    destination: str | None
+    ground_delay_s: float | None
+    flight_time_s: float | None
+    air_delay_s: float | None
+    total_delay_s: float | None
+    cpa_m: float | None
+    cpa_horizontal_m: float | None
+    cpa_vertical_m: float | None
+    cpa_time_s: float | None
+    collision: bool
+    hover_time_s: float
+    path_length_m: float
+    events: tuple[Event, ...] = field(default=())
+    counters: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _ownship(islands: Islands, route: str, configuration: str) -> Ownship:
+    geo = islands.geography
+    r = geo.routes[route]
+    dest = geo.vertiports[r.via[-1]]
+    return Ownship(
+        islands.configurations[configuration],
+        r.xy_m,
+        geo.cruise_altitude_m,
+        0.0,
+        dest.elevation_amsl_m - geo.frame.origin_alt_amsl_m,
+    )
+
+
+def reference_track(islands: Islands, route: str, configuration: str, dt_s: float = 0.1) -> tuple[float, np.ndarray]:
+    """Fly the route with no intruders: (flight time take-off to touch-down, samples t, x, y)."""
+    own = _ownship(islands, route, configuration)
+    own.depart(0.0)
+    samples = []
+    while not own.landed and own.s.t_s < 20_000:
+        own.step(dt_s)
+        samples.append((own.s.t_s, own.s.x_m, own.s.y_m))
+    assert own.touchdown_s is not None, "reference flight did not land"
+    return own.touchdown_s, np.array(samples)
+
+
+def _specs(islands: Islands, scenario: Scenario, configuration: str, departure_s: float) -> list[IntruderSpec]:
+    geo = islands.geography
+    codes = {name: c.code for name, c in islands.intruders.classes.items()}
+    specs = []
+    tracks_cache: dict[str, np.ndarray] = {}
+    for e in scenario.intruders:
+        p = e.placement
+        if isinstance(p, Encounter):
+            loc = geo.locations[p.location]
+            if loc.route not in tracks_cache:
+                tracks_cache[loc.route] = reference_track(islands, loc.route, configuration)[1]
+            samples = tracks_cache[loc.route]
+            lat, lon, course = geo.location_point(p.location)
+            lx, ly, _ = geo.frame.to_local(lat, lon, 0.0)
+            k = int(np.argmin(np.hypot(samples[:, 1] - lx, samples[:, 2] - ly)))
+            meet_s = departure_s + float(samples[k, 0])
+            icourse = course + _DIRECTION_OFFSET_RAD[p.direction]
+            right = np.array([math.cos(course), -math.sin(course)])
+            meet = np.array([float(lx), float(ly)]) + right * p.miss_m
+            vel = np.array([math.sin(icourse), math.cos(icourse)]) * p.speed_m_s
+            start = meet - vel * p.lead_s
+            specs.append(
+                IntruderSpec(
+                    e.track_id,
+                    codes[e.class_name],
+                    BEHAVIOURS[e.behaviour],
+                    meet_s - p.lead_s,
+                    (float(start[0]), float(start[1]), p.altitude_m),
+                    (float(vel[0]), float(vel[1]), 0.0),
+                )
+            )
+        else:
+            x, y, _ = geo.frame.to_local(p.lat_deg, p.lon_deg, 0.0)
+            c = math.radians(p.course_deg)
+            specs.append(
+                IntruderSpec(
+                    e.track_id,
+                    codes[e.class_name],
+                    BEHAVIOURS[e.behaviour],
+                    p.appear_s,
+                    (float(x), float(y), p.altitude_m),
+                    (p.speed_m_s * math.sin(c), p.speed_m_s * math.cos(c), p.climb_m_s),
+                )
+            )
+    return specs
+
+
+def apply(own: Ownship, m: Manoeuvre, islands: Islands) -> str:
+    """The in-process flight-stack handler: request -> ownship guidance. Returns what was executed."""
+    geo = islands.geography
+    if isinstance(m, Continue):
+        return "continue"
+    if isinstance(m, Hover):
+        own.hover()
+    elif isinstance(m, DescendAndHover):
+        own.hover(m.alt_m)
+    elif isinstance(m, TurnTo):
+        own.fly_heading(m.course_rad)
+    elif isinstance(m, ParallelOffset):
+        own.fly_offset(m.offset_m if m.side == "right" else -m.offset_m)
+    elif isinstance(m, DivertTo):
+        i = list(geo.vertiports).index(m.vertiport)
+        port = geo.vertiports[m.vertiport]
+        x, y = geo.vertiport_xy_m[i]
+        own.goto(float(x), float(y), port.elevation_amsl_m - geo.frame.origin_alt_amsl_m)
+    elif isinstance(m, ResumeRoute):
+        own.resume()
+    else:
+        raise TypeError(f"not an airborne manoeuvre: {m!r}")
+    return m.describe()
+
+
+def fly(
+    islands: Islands,
+    scenario: Scenario,
+    configuration: str,
+    *,
+    cas: bool = True,
+    seed: int = 0,
+    dt_s: float = 0.1,
+    max_flight_s: float = 7200.0,
+) -> FlightResult:
+    geo = islands.geography
+    rng = np.random.default_rng(seed)
+    t0 = scenario.departure_s
+    intruders = IntruderSet(_specs(islands, scenario, configuration, t0))
+    s = scenario.sensor
+    sensor = SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s)
+    sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
+    events: list[Event] = []
+    counters: dict[str, int] = {}
+
+    # ---- ground phase: the take-off delay check at V1 (only with CAS).
+    route: str | None = scenario.route
+    ground_delay: float | None = 0.0
+    t = 0.0
+    v1 = np.array([*geo.routes[scenario.route].xy_m[0], 0.0])
+
+    def advance(until_s: float) -> None:
+        """Intruders fly on while the ownship waits on the ground at V1."""
+        nonlocal t
+        while t < until_s - 1e-9:
+            step = min(_GROUND_CHECK_DT_S, until_s - t)
+            intruders.step(t, step, v1, np.zeros(3))
+            t += step
+
+    if cas and scenario.ground_check:
+        check = DepartureCheck(islands, t0)
+        while not check.done:
+            advance(check.next_check_s or t)
+            decision = check.step(t, sense(sensor, t, intruders, v1, rng))
+            if decision is not None:
+                events.append(
+                    Event(
+                        t, "ground", decision.decision.describe(), decision.decision.track_id, decision.decision.reason
+                    )
+                )
+        final = check.decisions[-1].decision
+        counters.update({f"ground_{k}": v for k, v in check.tracks.drops.items()})
+        if isinstance(final, Postpone):
+            return FlightResult(
+                scenario.name,
+                configuration,
+                cas,
+                "in-process",
+                seed,
+                None,
+                None,
+                None,
+                None,
+                None,
+                None,
+                None,
+                None,
+                None,
+                None,
+                False,
+                0.0,
+                0.0,
+                tuple(events),
+                counters,
+            )
+        assert isinstance(final, DepartOnRoute)
+        route, ground_delay = final.route, final.ground_delay_s
+    assert route is not None
+    depart_s = t0 + (ground_delay or 0.0)
+    advance(depart_s)
+    t = depart_s
+
+    # ---- airborne phase.
+    own = _ownship(islands, route, configuration)
+    own.s.t_s = t
+    own.depart(t)
+    events.append(Event(t, "clear", f"take-off on {route}", None))
+    engine = AirborneEngine(islands, configuration) if cas else None
+    env = islands.configurations[configuration].envelope
+    best = (math.inf, math.inf, math.inf, math.nan)  # distance, horizontal, vertical, time
+    collision = False
+    destination = geo.routes[route].via[-1]
+    n = 0
+    while not own.landed and t - depart_s < max_flight_s:
+        if engine is not None and n % sense_every == 0:
+            pos = own.own_state()
+            result = engine.step(t, pos, sense(sensor, t, intruders, pos.position(), rng))
+            _record(events, result, own, islands)
+            for m in result.manoeuvres:
+                if isinstance(m, DivertTo):
+                    destination = m.vertiport
+        state = own.own_state()
+        intruders.step(t, dt_s, state.position(), state.velocity())
+        own.step(dt_s)
+        t = own.s.t_s
+        n += 1
+        active = intruders.active(t)
+        if active.any():
+            rel = intruders.pos[active] - own.own_state().position()
+            relv = intruders.vel[active] - own.own_state().velocity()
+            c = cpa(rel, -relv, dt_s)  # looking back over the step just flown
+            k = int(np.argmin(c.distance_m))
+            if c.distance_m[k] < best[0]:
+                best = (float(c.distance_m[k]), float(c.horizontal_m[k]), float(c.vertical_m[k]), t - float(c.t_s[k]))
+            inside = (c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)
+            collision |= bool(inside.any())
+    if engine is not None:
+        counters.update(engine.tracks.drops)
+    flight_time = (own.touchdown_s - depart_s) if own.touchdown_s is not None else None
+    reference = reference_track(islands, route, configuration, dt_s)[0]
+    air_delay = None if flight_time is None else flight_time - reference
+    has_cpa = math.isfinite(best[0])
+    return FlightResult(
+        scenario.name,
+        configuration,
+        cas,
+        "in-process",
+        seed,
+        route,
+        destination if own.landed else None,
+        ground_delay,
+        flight_time,
+        air_delay,
+        None if air_delay is None or ground_delay is None else ground_delay + air_delay,
+        best[0] if has_cpa else None,
+        best[1] if has_cpa else None,
+        best[2] if has_cpa else None,
+        best[3] if has_cpa else None,
+        collision,
+        own.hover_time_s,
+        own.path_length_m,
+        tuple(events),
+        counters,
+    )
+
+
+def _record(events: list[Event], result: StepResult, own: Ownship, islands: Islands) -> None:
+    for ch in result.phase_changes:
+        events.append(
+            Event(ch.t_s, ch.target.value, f"phase {ch.source.value} -> {ch.target.value}", ch.track_id, ch.reason)
+        )
+    for m in result.manoeuvres:
+        executed = apply(own, m, islands)
+        events.append(Event(m.t_s, result.phase.value, executed, m.track_id, m.reason))
+    for a in result.alerts:
+        events.append(Event(a.t_s, result.phase.value, f"alert {a.level.name}", a.track_id, a.reason))
