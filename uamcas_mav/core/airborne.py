@@ -230,14 +230,16 @@ class AirborneEngine:
         course = rc if rc is not None and math.isfinite(rc) else own.heading_rad
         p_res = np.array([own.x_m, own.y_m, self._islands.geography.cruise_altitude_m])
         v_res = np.array([math.sin(course), math.cos(course), 0.0]) * self._cfg.cruise_m_s
-        rel = pos - p_res
+        rel0 = pos - p_res
         relv = self._tracks.vel - v_res
-        horiz = np.hypot(rel[:, 0], rel[:, 1])
-        inside = (horiz <= env.caution_m) & (np.abs(rel[:, 2]) <= env.caution_half_height_m)
-        rate = np.einsum("ij,ij->i", rel, relv) / np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
-        if (inside & (rate <= self._params.closing_tolerance_m_s)).any():
-            return True
-        c = cpa(rel, relv, self._params.conflict_horizon_s)
+        # Now, and one hold time after resuming: a track about to enter the caution envelope counts.
+        for rel in (rel0, rel0 + relv * self._params.clear_hold_s):
+            horiz = np.hypot(rel[:, 0], rel[:, 1])
+            inside = (horiz <= env.caution_m) & (np.abs(rel[:, 2]) <= env.caution_half_height_m)
+            rate = np.einsum("ij,ij->i", rel, relv) / np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
+            if (inside & (rate <= self._params.closing_tolerance_m_s)).any():
+                return True
+        c = cpa(rel0, relv, self._params.conflict_horizon_s)
         return bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
 
     def _pending_detect(
