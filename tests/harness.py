@@ -53,8 +53,9 @@ class IdealOwnship:
     goto: np.ndarray | None = None
 
     def own_state(self, t_s: float) -> OwnState:
-        heading = float(course_of(self.vel[0], self.vel[1])) if math.hypot(*self.vel[:2]) > 0.5 else \
-            self.route_course_rad
+        heading = (
+            float(course_of(self.vel[0], self.vel[1])) if math.hypot(*self.vel[:2]) > 0.5 else self.route_course_rad
+        )
         return OwnState(t_s, *self.pos, *self.vel, heading, False, self.route_course_rad)
 
     def apply(self, m: Manoeuvre) -> None:
@@ -143,12 +144,30 @@ def start_state(islands: Islands, configuration: str, location: str) -> IdealOwn
     x, y, _ = geo.frame.to_local(lat, lon, 0.0)
     along = np.array([math.sin(course), math.cos(course), 0.0])
     pos = np.array([float(x), float(y), geo.cruise_altitude_m]) - along * 500.0
-    return IdealOwnship(pos, along * cfg.cruise_m_s, course, cfg.cruise_m_s, geo.cruise_altitude_m, cfg.climb_m_s,
-                        cfg.descent_m_s, geo.cruise_altitude_m)
+    return IdealOwnship(
+        pos,
+        along * cfg.cruise_m_s,
+        course,
+        cfg.cruise_m_s,
+        geo.cruise_altitude_m,
+        cfg.climb_m_s,
+        cfg.descent_m_s,
+        geo.cruise_altitude_m,
+    )
 
 
-def place(own: IdealOwnship, track_id: int, class_code: int, direction: str, speed_m_s: float, range0_m: float,
-          miss_m: float, unpredictable: bool, stop_m: float, dz_m: float = 0.0) -> ScriptedIntruder:
+def place(
+    own: IdealOwnship,
+    track_id: int,
+    class_code: int,
+    direction: str,
+    speed_m_s: float,
+    range0_m: float,
+    miss_m: float,
+    unpredictable: bool,
+    stop_m: float,
+    dz_m: float = 0.0,
+) -> ScriptedIntruder:
     """An intruder at ``range0_m`` whose unmanoeuvred CPA is ``miss_m`` (+ right, - left of its path)."""
     c = own.route_course_rad + _DIRECTION_RAD[direction]
     u = speed_m_s * np.array([math.sin(c), math.cos(c), 0.0])
@@ -166,8 +185,14 @@ def place(own: IdealOwnship, track_id: int, class_code: int, direction: str, spe
     return ScriptedIntruder(track_id, class_code, own.pos + rel0, u, unpredictable, speed_m_s, stop_m)
 
 
-def run(engine: AirborneEngine, own: IdealOwnship, intruders: list[ScriptedIntruder], islands: Islands,
-        until_s: float = 600.0, stop_when_clear: bool = True) -> Log:
+def run(
+    engine: AirborneEngine,
+    own: IdealOwnship,
+    intruders: list[ScriptedIntruder],
+    islands: Islands,
+    until_s: float = 600.0,
+    stop_when_clear: bool = True,
+) -> Log:
     log = Log()
     t = 0.0
     manoeuvred = False
@@ -175,10 +200,16 @@ def run(engine: AirborneEngine, own: IdealOwnship, intruders: list[ScriptedIntru
     keys = list(islands.geography.vertiports)
     while t <= until_s + 1e-9:
         batch = TrackBatch.of(
-            [i.track_id for i in intruders], t, [i.pos[0] for i in intruders], [i.pos[1] for i in intruders],
-            [i.pos[2] for i in intruders], [math.hypot(i.vel[0], i.vel[1]) for i in intruders],
-            [float(course_of(i.vel[0], i.vel[1])) for i in intruders], [i.vel[2] for i in intruders],
-            [i.class_code for i in intruders])
+            [i.track_id for i in intruders],
+            t,
+            [i.pos[0] for i in intruders],
+            [i.pos[1] for i in intruders],
+            [i.pos[2] for i in intruders],
+            [math.hypot(i.vel[0], i.vel[1]) for i in intruders],
+            [float(course_of(i.vel[0], i.vel[1])) for i in intruders],
+            [i.vel[2] for i in intruders],
+            [i.class_code for i in intruders],
+        )
         result = engine.step(t, own.own_state(t), batch)
         log.t.append(t)
         log.rel.append(np.array([i.pos - own.pos for i in intruders]))
@@ -192,9 +223,14 @@ def run(engine: AirborneEngine, own: IdealOwnship, intruders: list[ScriptedIntru
                 own.vel[:2] = own.cruise_m_s * d / np.linalg.norm(d)
                 own.offset_origin = None
             manoeuvred = True  # unpredictable intruders react to any decision, "continue" included
-        if stop_when_clear and (result.phase.value == "diverting" or (
-                result.phase.value == "clear" and log.first_time("recovering") is not None
-                and t - _last_change(log) > 30.0)):
+        if stop_when_clear and (
+            result.phase.value == "diverting"
+            or (
+                result.phase.value == "clear"
+                and log.first_time("recovering") is not None
+                and t - _last_change(log) > 30.0
+            )
+        ):
             break
         for i in intruders:
             i.step(DT_S, own, manoeuvred)

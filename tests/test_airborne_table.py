@@ -110,8 +110,17 @@ def fly_row(islands, row: Row, config: str) -> tuple[AirborneEngine, Log]:
     miss = planned_miss(islands, own, row, config, cls.code, cls.typical_speed_m_s)
     # Row 14: the bird keeps closing into the collision envelope; the others stop inside warning.
     stop = 20.0 if row.number == 14 else 0.8 * vertical.warning_m
-    intruder = place(own, 1, cls.code, row.direction, cls.typical_speed_m_s, cfg.envelope.caution_m - 1.0, miss,
-                     row.unpredictable, stop)
+    intruder = place(
+        own,
+        1,
+        cls.code,
+        row.direction,
+        cls.typical_speed_m_s,
+        cfg.envelope.caution_m - 1.0,
+        miss,
+        row.unpredictable,
+        stop,
+    )
     engine = AirborneEngine(islands, config)
     return engine, run(engine, own, [intruder], islands, until_s=900.0)
 

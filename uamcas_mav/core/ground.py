@@ -4,7 +4,7 @@ The check runs at the scheduled departure and is repeated at the hold times: rou
 +hold; route 2 at +hold+replan and +2 hold+replan; then the flight is postponed. A route is
 clear when no intruder is overhead (within the overhead radius of V1, below its ceiling,
 whatever its heading) and none is inside or heading into that route's departure corridor (a
-sector around the first leg) within the look-ahead time.
+tube around the route's first kilometres, see ``geography.toml``) within the look-ahead time.
 """
 
 from __future__ import annotations
@@ -13,13 +13,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from uamcas_mav.core.inputs import TrackBatch
 from uamcas_mav.core.outputs import DepartOnRoute, HoldOnGround, Manoeuvre, Postpone
 from uamcas_mav.core.tracks import TrackTable
 from uamcas_mav.errors import EngineInputError, TimeWentBackwards
-from uamcas_mav.geo.frame import course_of, wrap_pi
+from uamcas_mav.geo.polyline import distance_to_polyline
 from uamcas_mav.islands import Islands
 
 _LOOKAHEAD_SAMPLES = 61
@@ -64,7 +63,7 @@ class DepartureCheck:
         self._zone = geo.departure
         self._routes = routes
         self._origin_xy = geo.routes[routes[0]].xy_m[0]
-        self._first_leg = {r: float(geo.routes[r].first_leg_bearing_rad) for r in routes}
+        self._corridor = {r: geo.routes[r].head_xy_m(self._zone.corridor_length_m) for r in routes}
         self._scheduled = scheduled_s
         # (time of the check, route checked) for checks 0..3.
         self._checks = (
@@ -134,13 +133,9 @@ class DepartureCheck:
         overhead = scanned & (dist <= z.overhead_radius_m) & (pos[:, 2] <= z.overhead_ceiling_m)
         # Straight-line futures, sampled over the look-ahead: (tracks, samples, 2).
         t = np.linspace(0.0, z.lookahead_s, _LOOKAHEAD_SAMPLES)
-        future = rel[:, None, :] + T.vel[:, None, :2] * t[None, :, None]
-        into = {
-            r: tuple(int(i) for i in T.track_id[scanned & self._in_sector(future, r).any(axis=1)]) for r in self._routes
-        }
+        future = pos[:, None, :2] + T.vel[:, None, :2] * t[None, :, None]
+        into = {}
+        for r in self._routes:  # two routes: a loop over routes, not over tracks
+            inside = distance_to_polyline(future, self._corridor[r]) <= z.corridor_half_width_m
+            into[r] = tuple(int(i) for i in T.track_id[scanned & inside.any(axis=1)])
         return Assessment(now_s, tuple(int(i) for i in T.track_id[overhead]), into)
-
-    def _in_sector(self, xy: NDArray[np.float64], route: str) -> NDArray[np.bool_]:
-        d = np.hypot(xy[..., 0], xy[..., 1])
-        off = np.abs(wrap_pi(course_of(xy[..., 0], xy[..., 1]) - self._first_leg[route]))
-        return (d <= self._zone.corridor_length_m) & (off <= self._zone.corridor_half_angle_rad)

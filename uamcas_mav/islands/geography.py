@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +42,17 @@ class Route:
     def first_leg_bearing_rad(self) -> float:
         return float(geodesic_bearing_rad(self.lat_deg[0], self.lon_deg[0], self.lat_deg[1], self.lon_deg[1]))
 
+    def head_xy_m(self, length_m: float) -> NDArray[np.float64]:
+        """The first ``length_m`` of the route as a polyline in the mission frame."""
+        seg = np.diff(self.xy_m, axis=0)
+        cum = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+        if length_m >= cum[-1]:
+            return self.xy_m.copy()
+        k = int(np.searchsorted(cum, length_m))  # the segment that holds the cut
+        frac = (length_m - cum[k - 1]) / (cum[k] - cum[k - 1])
+        cut = self.xy_m[k - 1] + frac * seg[k - 1]
+        return np.vstack([self.xy_m[:k], cut])
+
     def point_at(self, fraction: float) -> tuple[float, float, float]:
         """(lat_deg, lon_deg, course_rad) at a fraction of the route length, along the geodesic legs."""
         remaining = fraction * self.length_m
@@ -68,7 +78,7 @@ class Location:
 class DepartureZone:
     overhead_radius_m: float
     overhead_ceiling_m: float
-    corridor_half_angle_rad: float
+    corridor_half_width_m: float
     corridor_length_m: float
     scan_radius_m: float
     lookahead_s: float
@@ -154,7 +164,7 @@ def load_geography(path: Path) -> Geography:
     departure = DepartureZone(
         overhead_radius_m=d.float("overhead_radius_m", min=0.0, exclusive_min=True),
         overhead_ceiling_m=d.float("overhead_ceiling_m", min=0.0, exclusive_min=True),
-        corridor_half_angle_rad=math.radians(d.float("corridor_half_angle_deg", min=0.0, max=90.0, exclusive_min=True)),
+        corridor_half_width_m=d.float("corridor_half_width_m", min=0.0, exclusive_min=True),
         corridor_length_m=d.float("corridor_length_m", min=0.0, exclusive_min=True),
         scan_radius_m=d.float("scan_radius_m", min=0.0, exclusive_min=True),
         lookahead_s=d.float("lookahead_s", min=0.0),

@@ -66,6 +66,9 @@ class Table:
         self._seen.add(key)
         if key not in self._data:
             if required:
+                for other in self._data:
+                    if other != key and _stem(other) == _stem(key):
+                        raise self.error(other, f"wrong unit: expected {key!r}")
                 raise self.error(key, "missing required field")
             return default
         return self._data[key]

@@ -1,0 +1,17 @@
+"""Distance from points to a polyline in the mission frame, vectorised over points and segments."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def distance_to_polyline(points_xy: NDArray[np.float64], poly_xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Shortest horizontal distance of each point (shape (..., 2)) to the polyline (shape (m, 2))."""
+    a = poly_xy[:-1]  # (s, 2)
+    ab = poly_xy[1:] - a
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    p = points_xy[..., None, :] - a  # (..., s, 2)
+    t = np.clip(np.einsum("...sj,sj->...s", p, ab) / ab2, 0.0, 1.0)
+    d = p - t[..., None] * ab
+    return np.sqrt(np.einsum("...sj,...sj->...s", d, d).min(axis=-1))
