@@ -20,7 +20,8 @@ from uamcas_mav.core.inputs import OwnState
 from uamcas_mav.islands.configurations import Configuration
 
 Mode = Literal["landed", "takeoff", "route", "hover", "heading", "offset", "goto", "land"]
-_ARRIVE_M = 3.0  # a waypoint reached when this close (final approach) or at the turn lead
+_ARRIVE_M = 3.0  # a destination reached when this close and slower than _ARRIVE_SPEED_M_S
+_ARRIVE_SPEED_M_S = 1.5
 
 
 @dataclass
@@ -169,7 +170,8 @@ class Ownship:
         """Fly to a point and stop on it with bounded deceleration."""
         s, c = self.s, self.config
         d = math.hypot(x - s.x_m, y - s.y_m)
-        speed = min(c.cruise_m_s, math.sqrt(2.0 * c.decel_m_s2 * max(d - _ARRIVE_M / 2, 0.0)))
+        # 90 % of the deceleration limit, so the rate-limited speed can follow the profile to the end.
+        speed = min(c.cruise_m_s, math.sqrt(2.0 * 0.9 * c.decel_m_s2 * max(d - _ARRIVE_M / 2, 0.0)))
         course = math.atan2(x - s.x_m, y - s.y_m) % (2 * math.pi) if d > 0.5 else s.course_rad
         return speed, course
 
@@ -181,13 +183,16 @@ class Ownship:
             b = self.route[self.wp]
             d = math.hypot(b[0] - s.x_m, b[1] - s.y_m)
             final = self.wp == len(self.route) - 1
-            if final and d < _ARRIVE_M and s.speed_m_s < 0.5:
+            if final and d < _ARRIVE_M and s.speed_m_s < _ARRIVE_SPEED_M_S:
                 self._start_landing(self.destination_z_m)
-            elif not final and d < max(2.0 * s.speed_m_s, 30.0):
+            elif not final and d < max(self._turn_lead_m(), 30.0):
                 self.wp += 1
         elif self.mode == "goto":
             assert self.goto_xy is not None
-            if math.hypot(self.goto_xy[0] - s.x_m, self.goto_xy[1] - s.y_m) < _ARRIVE_M and s.speed_m_s < 0.5:
+            if (
+                math.hypot(self.goto_xy[0] - s.x_m, self.goto_xy[1] - s.y_m) < _ARRIVE_M
+                and s.speed_m_s < _ARRIVE_SPEED_M_S
+            ):
                 self._start_landing(self.land_z_m)
         elif self.mode == "land" and s.z_m <= self.target_alt_m + 0.01:
             s.z_m = self.target_alt_m
@@ -196,7 +201,19 @@ class Ownship:
             self.mode = "landed"
             self.touchdown_s = s.t_s
 
+    def _turn_lead_m(self) -> float:
+        """Fly-by distance before waypoint ``wp``: R tan(turn / 2), R = V / turn rate."""
+        a, b, c = self.route[self.wp - 1], self.route[self.wp], self.route[self.wp + 1]
+        turn = abs(
+            (math.atan2(c[0] - b[0], c[1] - b[1]) - math.atan2(b[0] - a[0], b[1] - a[1]) + math.pi) % (2 * math.pi)
+            - math.pi
+        )
+        speed = max(self.s.speed_m_s, 1.0)
+        radius = speed / self.config.turn_rate_rad_s(speed)
+        return radius * math.tan(min(turn, math.radians(170)) / 2)
+
     def _start_landing(self, z_m: float) -> None:
+        self.s.speed_m_s = 0.0  # the last metre and a half per second are taken out in the flare to hover
         self.mode = "land"
         self.target_alt_m = z_m
 

@@ -95,7 +95,8 @@ def test_cpa_is_the_minimum_over_time(p, v) -> None:
     c = cpa_scalar(p, v)
     ts = np.linspace(0.0, max(2 * c.t_s, 100.0), 200)
     dist = np.linalg.norm(np.array(p)[None, :] + np.array(v)[None, :] * ts[:, None], axis=1)
-    assert c.distance_m <= dist.min() + 1e-6
+    # Below 1e-6 m/s the relative velocity counts as zero (CPA now): allow that drift over the window.
+    assert c.distance_m <= dist.min() + 1e-6 + 1e-6 * ts.max()
     assert c.distance_m <= math.dist(p, (0, 0, 0)) + 1e-9
     assert c.distance_m == pytest.approx(math.hypot(c.horizontal_m, c.vertical_m))
 

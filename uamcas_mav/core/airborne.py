@@ -195,7 +195,8 @@ class AirborneEngine:
             return
         pending = self._pending_detect(threat, trusted, rel, own_vel, env)
         if self._phase is Phase.TACTICAL:
-            if self._threat_after_resume(own, pos):
+            # A new, untrusted track closing in, or a track the resumed flight would meet: not clear.
+            if pending is not None or self._threat_after_resume(own, pos):
                 self._clear_since = None
                 return
             self._clear_since = now_s if self._clear_since is None else self._clear_since
