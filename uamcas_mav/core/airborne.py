@@ -124,7 +124,7 @@ class AirborneEngine:
             if self._health == "ok":
                 out.alerts.append(Alert(now_s, AlertLevel.DEGRADED, "no valid, current own position and velocity"))
             self._health = "degraded"
-            self._tracks.drops["degraded_steps"] += 1
+            self._tracks.count("degraded_steps", 1)
             return self._result(now_s, out)
         if self._health == "degraded":
             out.alerts.append(Alert(now_s, AlertLevel.INFO, "own state valid again"))
@@ -135,6 +135,9 @@ class AirborneEngine:
 
     def _result(self, now_s: float, out: _Out) -> StepResult:
         enc = self._encounter
+        if self._tracks.changed:
+            self._counters = MappingProxyType(dict(self._tracks.drops))
+            self._tracks.changed = False
         return StepResult(
             now_s,
             self._phase,
@@ -144,7 +147,7 @@ class AirborneEngine:
             tuple(out.changes),
             enc.track_id if enc else None,
             self._tracks.size,
-            MappingProxyType(dict(self._tracks.drops)),
+            self._counters,
         )
 
     def _go(self, now_s: float, target: Phase, track_id: int | None, reason: str, out: _Out) -> None:
@@ -162,25 +165,31 @@ class AirborneEngine:
         if T.size:
             pos = T.pos + T.vel * (now_s - T.t_obs)[:, None]
             rel = pos - own_pos
-            relv = T.vel - own_vel
             horiz = np.hypot(rel[:, 0], rel[:, 1])
+            if (
+                self._phase is Phase.CLEAR
+                and not self._in_collision
+                and T.newest_first_seen < now_s - self._tracking.detect_window_s
+                and horiz.min() > env.caution_m
+            ):
+                return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
+            relv = T.vel - own_vel
             rng = np.maximum(np.hypot(horiz, rel[:, 2]), 1e-9)
-            range_rate = np.einsum("ij,ij->i", rel, relv) / rng
+            range_rate = (rel * relv).sum(axis=1) / rng
             level = env.levels(horiz, rel[:, 2])
-            diverging = range_rate > self._params.closing_tolerance_m_s
-            threat = np.where((level == CAUTION) & diverging, NONE, level)
-            trusted = now_s - T.first_seen >= self._tracking.detect_window_s
+            # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
+            threat = level - ((level == CAUTION) & (range_rate > self._params.closing_tolerance_m_s))
+            urgency = threat * 1e9 - rng
+            top = int(np.argmax(urgency))
+            top_level = int(threat[top])
         else:
             pos = rel = np.zeros((0, 3))
-            horiz = rng = np.zeros(0)
-            threat = np.zeros(0, np.int8)
-            trusted = np.zeros(0, bool)
+            threat = np.zeros(0, np.int64)
+            urgency = np.zeros(0)
+            top, top_level = -1, NONE
 
-        self._record_collisions(now_s, T.track_id[threat == COLLISION], out)
-        urgency = threat * 1e9 - rng
-        top = int(np.argmax(urgency)) if T.size else -1
-        top_level = int(threat[top]) if T.size else NONE
-
+        if top_level == COLLISION or self._in_collision:
+            self._record_collisions(now_s, T.track_id[threat == COLLISION], out)
         if top_level >= WARNING:
             self._emergency(now_s, own, top, top_level, pos, env, out)
             return
@@ -188,11 +197,13 @@ class AirborneEngine:
             self._after_emergency(now_s, own, out)
             return
 
-        trusted_threat = (threat >= CAUTION) & trusted
-        if trusted_threat.any():
-            i = int(np.argmax(np.where(trusted_threat, urgency, -np.inf)))
-            self._tactical(now_s, own, i, pos, env, out)
-            return
+        trusted = now_s - T.first_seen >= self._tracking.detect_window_s
+        if top_level >= CAUTION:
+            trusted_threat = (threat >= CAUTION) & trusted
+            if trusted_threat.any():
+                i = int(np.argmax(np.where(trusted_threat, urgency, -np.inf)))
+                self._tactical(now_s, own, i, pos, env, out)
+                return
         pending = self._pending_detect(threat, trusted, rel, own_vel, env)
         if self._phase is Phase.TACTICAL:
             # A new, untrusted track closing in, or a track the resumed flight would meet: not clear.
@@ -247,6 +258,8 @@ class AirborneEngine:
         self, threat: np.ndarray, trusted: np.ndarray, rel: np.ndarray, own_vel: np.ndarray, env: Envelope
     ) -> int | None:
         """An untrusted track already inside the caution envelope, or on a course to pass inside it."""
+        if self._tracks.newest_first_seen < self._last_t - self._tracking.detect_window_s:
+            return None  # every track is trusted
         untrusted = np.flatnonzero(~trusted)
         if untrusted.size == 0:
             return None

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -34,15 +34,27 @@ class Envelope:
     caution_half_height_m: float
     warning_half_height_m: float
     collision_half_height_m: float
+    _radii_ascending: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _half_heights_ascending: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
-    def levels(self, horizontal_m: NDArray[np.float64], vertical_m: NDArray[np.float64]) -> NDArray[np.int8]:
-        """Innermost envelope each point is inside (NONE..COLLISION), vectorised."""
-        h, v = horizontal_m, np.abs(vertical_m)
-        level = np.zeros(h.shape, np.int8)
-        level[(h <= self.caution_m) & (v <= self.caution_half_height_m)] = CAUTION
-        level[(h <= self.warning_m) & (v <= self.warning_half_height_m)] = WARNING
-        level[(h <= self.collision_m) & (v <= self.collision_half_height_m)] = COLLISION
-        return level
+    def levels(self, horizontal_m: NDArray[np.float64], vertical_m: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Innermost envelope each point is inside (NONE..COLLISION), vectorised.
+
+        The envelopes are nested (checked on load): a point is inside level k when both its
+        horizontal and vertical distance are within level k's, so the level is 3 minus the larger
+        of the two counts of radii (ascending) that the distances exceed.
+        """
+        outside_h = self._radii_ascending.searchsorted(horizontal_m)  # radii strictly below h
+        outside_v = self._half_heights_ascending.searchsorted(np.abs(vertical_m))
+        return 3 - np.maximum(outside_h, outside_v)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_radii_ascending", np.array([self.collision_m, self.warning_m, self.caution_m]))
+        object.__setattr__(
+            self,
+            "_half_heights_ascending",
+            np.array([self.collision_half_height_m, self.warning_half_height_m, self.caution_half_height_m]),
+        )
 
 
 @dataclass(frozen=True)
