@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -29,10 +29,13 @@ from uamcas_mav.islands import Islands
 from uamcas_mav.islands.configurations import CAUTION, COLLISION, NONE, WARNING, Envelope
 
 Health = Literal["ok", "degraded"]
+_ONES3 = np.ones(3)
 
 
-@dataclass(frozen=True)
-class StepResult:
+class StepResult(NamedTuple):
+    """One step's answer. A NamedTuple, not a frozen dataclass: it is built every step, and a
+    frozen dataclass's ``__init__`` costs several microseconds of ``object.__setattr__``."""
+
     t_s: float
     phase: Phase
     health: Health
@@ -62,11 +65,15 @@ class _Encounter:
     stage: Literal["tactical", "emergency"]
 
 
-@dataclass
 class _Out:
-    manoeuvres: list[Manoeuvre] = field(default_factory=list)
-    alerts: list[Alert] = field(default_factory=list)
-    changes: list[PhaseChange] = field(default_factory=list)
+    """What one step produces, collected as it goes."""
+
+    __slots__ = ("alerts", "changes", "manoeuvres")
+
+    def __init__(self) -> None:
+        self.manoeuvres: list[Manoeuvre] = []
+        self.alerts: list[Alert] = []
+        self.changes: list[PhaseChange] = []
 
 
 class AirborneEngine:
@@ -161,9 +168,9 @@ class AirborneEngine:
     def _airborne(self, now_s: float, own: OwnState, out: _Out) -> None:
         T = self._tracks
         env = self.envelope_for(own)
-        own_pos, own_vel = own.position(), own.velocity()
+        own_pos, own_vel = np.array([[own.x_m, own.y_m, own.z_m], [own.ve_m_s, own.vn_m_s, own.vu_m_s]])
         if T.size:
-            pos = T.pos + T.vel * (now_s - T.t_obs)[:, None]
+            pos = T.pos if T.synced_at == now_s else T.pos + T.vel * (now_s - T.t_obs)[:, None]
             rel = pos - own_pos
             horiz = np.hypot(rel[:, 0], rel[:, 1])
             if (
@@ -175,7 +182,7 @@ class AirborneEngine:
                 return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
             relv = T.vel - own_vel
             rng = np.maximum(np.hypot(horiz, rel[:, 2]), 1e-9)
-            range_rate = (rel * relv).sum(axis=1) / rng
+            range_rate = (rel * relv) @ _ONES3 / rng
             level = env.levels(horiz, rel[:, 2])
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
             threat = level - ((level == CAUTION) & (range_rate > self._params.closing_tolerance_m_s))
@@ -197,8 +204,12 @@ class AirborneEngine:
             self._after_emergency(now_s, own, out)
             return
 
-        trusted = now_s - T.first_seen >= self._tracking.detect_window_s
+        all_trusted = T.newest_first_seen < now_s - self._tracking.detect_window_s
+        trusted = None if all_trusted else now_s - T.first_seen >= self._tracking.detect_window_s
         if top_level >= CAUTION:
+            if trusted is None:  # the steady state: the most urgent track is a trusted one
+                self._tactical(now_s, own, top, pos, env, out)
+                return
             trusted_threat = (threat >= CAUTION) & trusted
             if trusted_threat.any():
                 i = int(np.argmax(np.where(trusted_threat, urgency, -np.inf)))
@@ -209,6 +220,9 @@ class AirborneEngine:
             # A new, untrusted track closing in, or a track the resumed flight would meet: not clear.
             if pending is not None or self._threat_after_resume(own, pos):
                 self._clear_since = None
+                row = self._tracks.row_of(self._encounter.track_id) if self._encounter else None
+                if row is not None:  # hovering, the track may be outside the small vertical envelope
+                    self._hover_timeout(now_s, own, row, pos, env, out)
                 return
             self._clear_since = now_s if self._clear_since is None else self._clear_since
             if now_s - self._clear_since >= self._params.clear_hold_s:
@@ -255,10 +269,10 @@ class AirborneEngine:
         return bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
 
     def _pending_detect(
-        self, threat: np.ndarray, trusted: np.ndarray, rel: np.ndarray, own_vel: np.ndarray, env: Envelope
+        self, threat: np.ndarray, trusted: np.ndarray | None, rel: np.ndarray, own_vel: np.ndarray, env: Envelope
     ) -> int | None:
         """An untrusted track already inside the caution envelope, or on a course to pass inside it."""
-        if self._tracks.newest_first_seen < self._last_t - self._tracking.detect_window_s:
+        if trusted is None:
             return None  # every track is trusted
         untrusted = np.flatnonzero(~trusted)
         if untrusted.size == 0:

@@ -72,6 +72,9 @@ class TrackBatch:
     course_rad: NDArray[np.float64]
     vz_m_s: NDArray[np.float64]
     class_code: NDArray[np.int64]
+    #: Set when every update was observed at this one time (one sensor sweep): lets the engine
+    #: skip extrapolating the table to "now" when it is that time.
+    common_t_s: float | None = None
 
     @classmethod
     def of(
@@ -93,7 +96,9 @@ class TrackBatch:
             arr = np.asarray(a, dtype)
             return arr.copy() if arr.shape == (n,) else np.full(n, arr, dtype)
 
-        return cls(ids, f(t_s), f(x_m), f(y_m), f(z_m), f(speed_m_s), f(course_rad), f(vz_m_s), f(class_code, np.int64))
+        common = float(t_s) if np.ndim(t_s) == 0 else None  # type: ignore[arg-type]
+        return cls(ids, f(t_s), f(x_m), f(y_m), f(z_m), f(speed_m_s), f(course_rad), f(vz_m_s), f(class_code, np.int64),
+                   common)
 
     @classmethod
     def empty(cls) -> TrackBatch:

@@ -55,6 +55,8 @@ class TrackTable:
         self.pos = np.zeros((0, 3))
         self.vel = np.zeros((0, 3))
         self.votes = np.zeros((0, len(codes)), np.int64)
+        self._fresh_at = -np.inf
+        self.synced_at: float | None = None
         self.newest_first_seen = -np.inf  # upper bound of first_seen: "all trusted" in one comparison
         # Range of t, x, y, z, speed, course, vz, class column (t's bounds are set per batch).
         self._lo = np.array([0.0, -_BIG, -_BIG, -_BIG, 0.0, -_BIG, -tr.max_plausible_climb_m_s, 0.0])[:, None]
@@ -128,7 +130,7 @@ class TrackTable:
 
     @staticmethod
     def _kinematics(f: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        pos = f[1:4].T.copy()
+        pos = f[1:4].T  # a view of this batch's own field array, never of the caller's data
         vel = np.empty((f.shape[1], 3))
         np.multiply(f[4], np.sin(f[5]), out=vel[:, 0])
         np.multiply(f[4], np.cos(f[5]), out=vel[:, 1])
@@ -144,11 +146,14 @@ class TrackTable:
 
     def _update_all(self, batch: TrackBatch, f: NDArray[np.float64], now_s: float) -> None:
         self.t_obs = batch.t_s.copy()
+        self._fresh_at = now_s  # every track was just updated within the maximum age: none expires now
+        self.synced_at = batch.common_t_s  # every position is from this time: no extrapolation needed then
         self.pos, self.vel = self._kinematics(f)
         if self.newest_first_seen >= now_s - self._tracking.detect_window_s:
             self._vote(np.arange(self.size), f[7], now_s, self.first_seen)
 
     def _merge(self, batch: TrackBatch, rows: NDArray[np.int64], fields: NDArray[np.float64], now_s: float) -> None:
+        self.synced_at = None
         f = fields[:, rows]
         ids, t, cols = batch.track_id[rows], f[0], f[7]
         pos, vel = self._kinematics(f)
@@ -183,6 +188,8 @@ class TrackTable:
         self._vote(rows_all, np.concatenate([cols[upd], cols[new]]), now_s, self.first_seen[rows_all])
 
     def expire(self, now_s: float) -> None:
+        if now_s == self._fresh_at:
+            return
         if self.size and self.t_obs.min() < now_s - self._tracking.max_track_age_s:
             alive = self.t_obs >= now_s - self._tracking.max_track_age_s
             self.count("expired", int((~alive).sum()))

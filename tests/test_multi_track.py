@@ -1,0 +1,83 @@
+"""Several tracks at once (SPEC 3.7) and the hover time-out (the paper's open question)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from tests.harness import place, run, start_state
+from tests.test_airborne_table import ROWS, planned_miss
+from uamcas_mav.core.airborne import AirborneEngine
+from uamcas_mav.core.inputs import OwnState, TrackBatch
+from uamcas_mav.core.outputs import AlertLevel, Hover, TurnTo
+from uamcas_mav.core.phases import Phase
+
+V = 78.0  # vectored thrust cruise, flying north along x = 0
+Z = 304.8
+
+
+def own(t: float) -> OwnState:
+    return OwnState(t, 0.0, V * t, Z, 0.0, V, 0.0, 0.0, False, 0.0)
+
+
+def fly(engine: AirborneEngine, tracks: list[tuple[int, np.ndarray, np.ndarray]], until_s: float):
+    """Straight flight north; tracks (id, position at t=0, velocity) at constant velocity."""
+    results = []
+    for k in range(int(until_s * 10) + 1):
+        t = k / 10
+        p = [p0 + v * t for _, p0, v in tracks]
+        v = [v for _, _, v in tracks]
+        b = TrackBatch.of([i for i, _, _ in tracks], t, [q[0] for q in p], [q[1] for q in p], [q[2] for q in p],
+                          [math.hypot(w[0], w[1]) for w in v], [math.atan2(w[0], w[1]) % (2 * math.pi) for w in v],
+                          0.0, 1)
+        results.append(engine.step(t, own(t), b))
+    return results
+
+
+def test_the_most_urgent_track_drives(islands) -> None:
+    engine = AirborneEngine(islands, "vectored_thrust")
+    head_on = (1, np.array([0.0, 3000.0, Z]), np.array([0.0, -15.0, 0.0]))  # inside caution, closing
+    close = (2, np.array([1200.0, 500.0, Z]), np.array([-10.0, 0.0, 0.0]))  # inside warning (1,545 m)
+    results = fly(engine, [head_on, close], 0.0)
+    assert results[-1].phase is Phase.EMERGENCY
+    assert results[-1].driving_track == 2
+
+
+def test_no_manoeuvre_into_another_tracks_warning_envelope(islands) -> None:
+    engine = AirborneEngine(islands, "vectored_thrust")
+    # Track 1: a drone head-on, trusted when it is inside caution -> the tilt/vectored tactic is "turn right".
+    head_on = (1, np.array([0.0, 3300.0, Z]), np.array([0.0, -15.0, 0.0]))
+    # Track 2: a hovering drone ahead-right, outside the caution envelope, where a 45 deg right turn would go.
+    ahead_right = (2, np.array([2300.0, 2600.0, Z]), np.zeros(3))
+    results = fly(engine, [head_on, ahead_right], 3.0)
+    first = next(m for r in results for m in r.manoeuvres)
+    assert results[-1].phase is Phase.TACTICAL and results[-1].driving_track == 1
+    assert isinstance(first, Hover), first
+    alerts = [a.reason for r in results for a in r.alerts if a.level is AlertLevel.INFO]
+    assert "turn_right would enter another track's warning envelope: flying hover" in alerts
+    # Without track 2 the same encounter turns right.
+    alone = AirborneEngine(islands, "vectored_thrust")
+    first_alone = next(m for r in fly(alone, [head_on], 3.0) for m in r.manoeuvres)
+    assert isinstance(first_alone, TurnTo) and first_alone.side == "right"
+
+
+def test_hover_timeout_ends_in_a_heading_change_away(islands) -> None:
+    timeout = 20.0
+    airborne = dataclasses.replace(islands.manoeuvres.airborne, hover_timeout_s=timeout)
+    custom = dataclasses.replace(islands, manoeuvres=dataclasses.replace(islands.manoeuvres, airborne=airborne))
+    row = ROWS[0]  # drone from the right: hover
+    config = "vectored_thrust"
+    own_state = start_state(custom, config, row.location)
+    cls = custom.intruders.classes[row.kind]
+    miss = planned_miss(custom, own_state, row, config, cls.code, cls.typical_speed_m_s)
+    intruder = place(own_state, 1, cls.code, row.direction, cls.typical_speed_m_s,
+                     custom.configurations[config].envelope.caution_m - 1.0, miss, False, 0.0)
+    log = run(AirborneEngine(custom, config), own_state, [intruder], custom, until_s=120.0)
+    ms = log.manoeuvres()
+    assert isinstance(ms[0], Hover)
+    turn = ms[1]
+    assert isinstance(turn, TurnTo) and turn.side == "left"  # away from a drone on our right
+    assert turn.t_s == ms[0].t_s + timeout
+    assert any("hover time-out" in a.reason for r in log.results for a in r.alerts)
