@@ -47,36 +47,7 @@ def engine(islands) -> AirborneEngine:
 def test_bad_track_update_is_dropped_and_counted(engine, field, value, reason) -> None:
     good = batch([1])
     bad = batch([2], **{field: value})
-    merged = TrackBatch(
-        *(
-            np.concatenate([a, b])
-            for a, b in zip(
-                (
-                    good.track_id,
-                    good.t_s,
-                    good.x_m,
-                    good.y_m,
-                    good.z_m,
-                    good.speed_m_s,
-                    good.course_rad,
-                    good.vz_m_s,
-                    good.class_code,
-                ),
-                (
-                    bad.track_id,
-                    bad.t_s,
-                    bad.x_m,
-                    bad.y_m,
-                    bad.z_m,
-                    bad.speed_m_s,
-                    bad.course_rad,
-                    bad.vz_m_s,
-                    bad.class_code,
-                ),
-                strict=True,
-            )
-        )
-    )
+    merged = TrackBatch.concat(good, bad)
     result = engine.step(10.0, OWN, merged)
     assert result.counters[reason] == 1
     assert sum(v for k, v in result.counters.items() if k != "expired") == 1

@@ -29,9 +29,17 @@ def fly(engine: AirborneEngine, tracks: list[tuple[int, np.ndarray, np.ndarray]]
         t = k / 10
         p = [p0 + v * t for _, p0, v in tracks]
         v = [v for _, _, v in tracks]
-        b = TrackBatch.of([i for i, _, _ in tracks], t, [q[0] for q in p], [q[1] for q in p], [q[2] for q in p],
-                          [math.hypot(w[0], w[1]) for w in v], [math.atan2(w[0], w[1]) % (2 * math.pi) for w in v],
-                          0.0, 1)
+        b = TrackBatch.of(
+            [i for i, _, _ in tracks],
+            t,
+            [q[0] for q in p],
+            [q[1] for q in p],
+            [q[2] for q in p],
+            [math.hypot(w[0], w[1]) for w in v],
+            [math.atan2(w[0], w[1]) % (2 * math.pi) for w in v],
+            0.0,
+            1,
+        )
         results.append(engine.step(t, own(t), b))
     return results
 
@@ -72,8 +80,17 @@ def test_hover_timeout_ends_in_a_heading_change_away(islands) -> None:
     own_state = start_state(custom, config, row.location)
     cls = custom.intruders.classes[row.kind]
     miss = planned_miss(custom, own_state, row, config, cls.code, cls.typical_speed_m_s)
-    intruder = place(own_state, 1, cls.code, row.direction, cls.typical_speed_m_s,
-                     custom.configurations[config].envelope.caution_m - 1.0, miss, False, 0.0)
+    intruder = place(
+        own_state,
+        1,
+        cls.code,
+        row.direction,
+        cls.typical_speed_m_s,
+        custom.configurations[config].envelope.caution_m - 1.0,
+        miss,
+        False,
+        0.0,
+    )
     log = run(AirborneEngine(custom, config), own_state, [intruder], custom, until_s=120.0)
     ms = log.manoeuvres()
     assert isinstance(ms[0], Hover)

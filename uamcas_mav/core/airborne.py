@@ -168,11 +168,13 @@ class AirborneEngine:
     def _airborne(self, now_s: float, own: OwnState, out: _Out) -> None:
         T = self._tracks
         env = self.envelope_for(own)
-        own_pos, own_vel = np.array([[own.x_m, own.y_m, own.z_m], [own.ve_m_s, own.vn_m_s, own.vu_m_s]])
+        own_col = np.array([[own.x_m, own.ve_m_s], [own.y_m, own.vn_m_s], [own.z_m, own.vu_m_s]])
+        own_vel = own_col[:, 1]
         if T.size:
-            pos = T.pos if T.synced_at == now_s else T.pos + T.vel * (now_s - T.t_obs)[:, None]
-            rel = pos - own_pos
-            horiz = np.hypot(rel[:, 0], rel[:, 1])
+            # Component-major (3, n) on the hot path: whole-row operations, no strided columns.
+            pos3 = T.pos3 if T.synced_at == now_s else T.pos3 + T.vel3 * (now_s - T.t_obs)
+            rel3 = pos3 - own_col[:, :1]
+            horiz = np.hypot(rel3[0], rel3[1])
             if (
                 self._phase is Phase.CLEAR
                 and not self._in_collision
@@ -180,15 +182,15 @@ class AirborneEngine:
                 and horiz.min() > env.caution_m
             ):
                 return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
-            relv = T.vel - own_vel
-            rng = np.maximum(np.hypot(horiz, rel[:, 2]), 1e-9)
-            range_rate = (rel * relv) @ _ONES3 / rng
-            level = env.levels(horiz, rel[:, 2])
+            rng = np.maximum(np.hypot(horiz, rel3[2]), 1e-9)
+            range_rate = _ONES3 @ (rel3 * (T.vel3 - own_col[:, 1:])) / rng
+            level = env.levels(horiz, rel3[2])
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
             threat = level - ((level == CAUTION) & (range_rate > self._params.closing_tolerance_m_s))
             urgency = threat * 1e9 - rng
             top = int(np.argmax(urgency))
             top_level = int(threat[top])
+            pos, rel = pos3.T, rel3.T  # (n, 3) views for the branches below
         else:
             pos = rel = np.zeros((0, 3))
             threat = np.zeros(0, np.int64)

@@ -55,23 +55,21 @@ class OwnState:
         return np.array([self.ve_m_s, self.vn_m_s, self.vu_m_s])
 
 
+FIELDS = ("t_s", "x_m", "y_m", "z_m", "speed_m_s", "course_rad", "vz_m_s", "class_code")
+
+
 @dataclass(frozen=True)
 class TrackBatch:
-    """Track updates as a struct of arrays, one row per update (the shape of ADSB_VEHICLE).
+    """Track updates as a struct of arrays, one column per update (the shape of ADSB_VEHICLE).
 
-    ``t_s`` is the observation time of each update (its own timestamp, not the step time);
-    ``class_code`` is the intruder class code of Island 3.
+    ``fields`` is one read-only (8, n) float matrix with the rows of ``FIELDS``: ``t_s`` is the
+    observation time of each update (its own timestamp, not the step time), ``class_code`` the
+    intruder class code of Island 3 (small integers, exact as floats). One matrix, so that the
+    engine validates a whole batch in one comparison, and read-only, so that it may keep views.
     """
 
     track_id: NDArray[np.int64]
-    t_s: NDArray[np.float64]
-    x_m: NDArray[np.float64]
-    y_m: NDArray[np.float64]
-    z_m: NDArray[np.float64]
-    speed_m_s: NDArray[np.float64]
-    course_rad: NDArray[np.float64]
-    vz_m_s: NDArray[np.float64]
-    class_code: NDArray[np.int64]
+    fields: NDArray[np.float64]
     #: Set when every update was observed at this one time (one sensor sweep): lets the engine
     #: skip extrapolating the table to "now" when it is that time.
     common_t_s: float | None = None
@@ -89,20 +87,57 @@ class TrackBatch:
         vz_m_s: ArrayLike,
         class_code: ArrayLike,
     ) -> TrackBatch:
-        ids = np.atleast_1d(np.asarray(track_id, np.int64))
-        n = ids.shape[0]
-
-        def f(a: ArrayLike, dtype: type = np.float64) -> NDArray:
-            arr = np.asarray(a, dtype)
-            return arr.copy() if arr.shape == (n,) else np.full(n, arr, dtype)
-
+        ids = np.atleast_1d(np.array(track_id, np.int64))
+        fields = np.empty((len(FIELDS), ids.shape[0]))
+        for row, value in enumerate((t_s, x_m, y_m, z_m, speed_m_s, course_rad, vz_m_s, class_code)):
+            fields[row] = value  # broadcasts scalars
+        fields.flags.writeable = False
+        ids.flags.writeable = False
         common = float(t_s) if np.ndim(t_s) == 0 else None  # type: ignore[arg-type]
-        return cls(ids, f(t_s), f(x_m), f(y_m), f(z_m), f(speed_m_s), f(course_rad), f(vz_m_s), f(class_code, np.int64),
-                   common)
+        return cls(ids, fields, common)
 
     @classmethod
     def empty(cls) -> TrackBatch:
-        return cls.of(np.zeros(0, np.int64), [], [], [], [], [], [], [], np.zeros(0, np.int64))
+        return cls.of(np.zeros(0, np.int64), [], [], [], [], [], [], [], [])
+
+    @classmethod
+    def concat(cls, *batches: TrackBatch) -> TrackBatch:
+        ids = np.concatenate([b.track_id for b in batches])
+        fields = np.concatenate([b.fields for b in batches], axis=1)
+        fields.flags.writeable = False
+        return cls(ids, fields, None)
 
     def __len__(self) -> int:
         return int(self.track_id.shape[0])
+
+    @property
+    def t_s(self) -> NDArray[np.float64]:
+        return self.fields[0]
+
+    @property
+    def x_m(self) -> NDArray[np.float64]:
+        return self.fields[1]
+
+    @property
+    def y_m(self) -> NDArray[np.float64]:
+        return self.fields[2]
+
+    @property
+    def z_m(self) -> NDArray[np.float64]:
+        return self.fields[3]
+
+    @property
+    def speed_m_s(self) -> NDArray[np.float64]:
+        return self.fields[4]
+
+    @property
+    def course_rad(self) -> NDArray[np.float64]:
+        return self.fields[5]
+
+    @property
+    def vz_m_s(self) -> NDArray[np.float64]:
+        return self.fields[6]
+
+    @property
+    def class_code(self) -> NDArray[np.float64]:
+        return self.fields[7]

@@ -43,30 +43,38 @@ class TrackTable:
         tr = self._tracking = intruders.tracking
         codes = sorted(c.code for c in intruders.classes.values())
         self.class_codes = np.array(codes, np.int64)
-        # Column of each class code, looked up at code + 1 with clipping: codes below 0 or above
-        # the largest land on the -1 sentinels at both ends.
-        self._lut = np.full(max(codes) + 3, -1.0)
-        self._lut[self.class_codes + 1] = np.arange(len(codes))
+        self._codes_f = self.class_codes.astype(np.float64)  # class codes travel as floats in a batch
+        self._contiguous_codes = codes == list(range(codes[0], codes[-1] + 1))
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self.changed = True  # drops changed since the owner last looked
         self.track_id = np.zeros(0, np.int64)
         self.t_obs = np.zeros(0)
         self.first_seen = np.zeros(0)
-        self.pos = np.zeros((0, 3))
-        self.vel = np.zeros((0, 3))
+        # Component-major (3, n): rows x, y, z (east, north, up). Row operations on contiguous rows
+        # are what the hot path does; ``pos`` / ``vel`` give the (n, 3) view for everything else.
+        self.pos3 = np.zeros((3, 0))
+        self.vel3 = np.zeros((3, 0))
         self.votes = np.zeros((0, len(codes)), np.int64)
         self._fresh_at = -np.inf
         self.synced_at: float | None = None
         self.newest_first_seen = -np.inf  # upper bound of first_seen: "all trusted" in one comparison
-        # Range of t, x, y, z, speed, course, vz, class column (t's bounds are set per batch).
-        self._lo = np.array([0.0, -_BIG, -_BIG, -_BIG, 0.0, -_BIG, -tr.max_plausible_climb_m_s, 0.0])[:, None]
+        # Range of t, x, y, z, speed, course, vz, class code (t's bounds are set per batch).
+        self._lo = np.array([0.0, -_BIG, -_BIG, -_BIG, 0.0, -_BIG, -tr.max_plausible_climb_m_s, codes[0]])[:, None]
         self._hi = np.array(
-            [0.0, _BIG, _BIG, _BIG, tr.max_plausible_speed_m_s, _BIG, tr.max_plausible_climb_m_s, _BIG]
+            [0.0, _BIG, _BIG, _BIG, tr.max_plausible_speed_m_s, _BIG, tr.max_plausible_climb_m_s, codes[-1]]
         )[:, None]
 
     @property
     def size(self) -> int:
         return int(self.track_id.shape[0])
+
+    @property
+    def pos(self) -> NDArray[np.float64]:
+        return self.pos3.T
+
+    @property
+    def vel(self) -> NDArray[np.float64]:
+        return self.vel3.T
 
     def count(self, reason: str, n: int) -> None:
         if n:
@@ -77,29 +85,40 @@ class TrackTable:
         n = len(batch)
         if n == 0:
             return
-        col = self._lut.take(batch.class_code + 1, mode="clip")
-        fields = np.array(
-            [batch.t_s, batch.x_m, batch.y_m, batch.z_m, batch.speed_m_s, batch.course_rad, batch.vz_m_s, col]
-        )
+        fields = batch.fields
         self._lo[0, 0] = now_s - self._tracking.max_track_age_s
         self._hi[0, 0] = now_s + _FUTURE_TOLERANCE_S
-        valid = (fields >= self._lo) & (fields <= self._hi)  # NaN fails every comparison
         ids = batch.track_id
+        valid = (fields >= self._lo) & (fields <= self._hi)  # NaN fails every comparison
+        if self._contiguous_codes:
+            valid[7] &= np.floor(fields[7]) == fields[7]  # in range (above) and integral: a known class
+        else:
+            valid[7] &= self._codes_f.take(self._codes_f.searchsorted(fields[7]), mode="clip") == fields[7]
+        steady = ids.shape == self.track_id.shape
+        if steady:  # every live track, each newer than the table: folded into the one check below
+            valid[0] &= (ids == self.track_id) & (fields[0] > self.t_obs)
         if valid.all():
-            if ids.shape == self.track_id.shape and ((ids == self.track_id) & (batch.t_s > self.t_obs)).all():
-                self._update_all(batch, fields, now_s)  # the steady state: every live track, newer
+            if steady:
+                self._update_all(batch, now_s)
                 return
             rows = np.arange(n)
         else:
+            if steady:  # recompute without the steady-state condition
+                valid[0] = (fields[0] >= self._lo[0, 0]) & (fields[0] <= self._hi[0, 0])
             ok = valid.all(axis=0)
-            self._count_drops(fields, ok)
+            if not ok.all():
+                self._count_drops(fields, ok, valid[7])
             rows = np.flatnonzero(ok)
             if rows.size == 0:
                 return
-        self._merge(batch, self._newest_per_id(ids, batch.t_s, rows), fields, now_s)
+        self._merge(batch, self._newest_per_id(ids, fields[0], rows), now_s)
 
-    def _count_drops(self, f: NDArray[np.float64], ok: NDArray[np.bool_]) -> None:
-        finite = np.isfinite(f).all(axis=0)
+    def _columns(self, codes: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Vote columns of known class codes."""
+        return self._codes_f.searchsorted(codes)
+
+    def _count_drops(self, f: NDArray[np.float64], ok: NDArray[np.bool_], known_class: NDArray[np.bool_]) -> None:
+        finite = np.isfinite(f[:7]).all(axis=0)
         speed, vz = f[4], f[6]
         reasons = (
             ("nonfinite", ~finite),
@@ -108,7 +127,7 @@ class TrackTable:
                 "implausible",
                 (speed > self._hi[4, 0]) | (np.abs(vz) > self._hi[6, 0]) | (np.abs(f[[1, 2, 3, 5]]) > _BIG).any(axis=0),
             ),
-            ("unknown_class", f[7] < 0),
+            ("unknown_class", ~known_class),
             ("future", f[0] > self._hi[0, 0]),
             ("stale", f[0] < self._lo[0, 0]),
         )
@@ -130,32 +149,31 @@ class TrackTable:
 
     @staticmethod
     def _kinematics(f: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        pos = f[1:4].T  # a view of this batch's own field array, never of the caller's data
-        vel = np.empty((f.shape[1], 3))
-        np.multiply(f[4], np.sin(f[5]), out=vel[:, 0])
-        np.multiply(f[4], np.cos(f[5]), out=vel[:, 1])
-        vel[:, 2] = f[6]
-        return pos, vel
+        pos = f[1:4]  # a read-only view of the batch: the table never writes into it (see _merge)
+        return pos, np.array([f[4] * np.sin(f[5]), f[4] * np.cos(f[5]), f[6]])  # east, north, up
 
-    def _vote(self, rows: NDArray[np.int64], cols: NDArray[np.float64], now_s: float, first_seen: NDArray) -> None:
+    def _vote(self, rows: NDArray[np.int64], cols: NDArray[np.int64], now_s: float, first_seen: NDArray) -> None:
         """Class votes count only inside the DETECT window: the class is decided there (SPEC 3.2)."""
         if self.newest_first_seen < now_s - self._tracking.detect_window_s:
             return
         young = first_seen >= now_s - self._tracking.detect_window_s
-        self.votes[rows[young], cols[young].astype(np.int64)] += 1
+        self.votes[rows[young], cols[young]] += 1
 
-    def _update_all(self, batch: TrackBatch, f: NDArray[np.float64], now_s: float) -> None:
-        self.t_obs = batch.t_s.copy()
+    def _update_all(self, batch: TrackBatch, now_s: float) -> None:
+        f = batch.fields
+        self.t_obs = f[0]
         self._fresh_at = now_s  # every track was just updated within the maximum age: none expires now
         self.synced_at = batch.common_t_s  # every position is from this time: no extrapolation needed then
-        self.pos, self.vel = self._kinematics(f)
+        self.pos3, self.vel3 = self._kinematics(f)
         if self.newest_first_seen >= now_s - self._tracking.detect_window_s:
-            self._vote(np.arange(self.size), f[7], now_s, self.first_seen)
+            self._vote(np.arange(self.size), self._columns(f[7]), now_s, self.first_seen)
 
-    def _merge(self, batch: TrackBatch, rows: NDArray[np.int64], fields: NDArray[np.float64], now_s: float) -> None:
+    def _merge(self, batch: TrackBatch, rows: NDArray[np.int64], now_s: float) -> None:
         self.synced_at = None
-        f = fields[:, rows]
-        ids, t, cols = batch.track_id[rows], f[0], f[7]
+        f = batch.fields[:, rows]
+        ids, t, cols = batch.track_id[rows], f[0], self._columns(f[7])
+        if not self.pos3.flags.writeable:  # views of the last batch (see _update_all): own them first
+            self.t_obs, self.pos3 = self.t_obs.copy(), self.pos3.copy()
         pos, vel = self._kinematics(f)
         n = self.size
         idx = np.searchsorted(self.track_id, ids)
@@ -166,8 +184,8 @@ class TrackTable:
         self.count("out_of_order", int((found & ~upd).sum()))
         at = idx[upd]
         self.t_obs[at] = t[upd]
-        self.pos[at] = pos[upd]
-        self.vel[at] = vel[upd]
+        self.pos3[:, at] = pos[:, upd]
+        self.vel3[:, at] = vel[:, upd]
         new = ~found
         if new.any():
             k = int(new.sum())
@@ -175,8 +193,8 @@ class TrackTable:
             self.t_obs = np.concatenate([self.t_obs, t[new]])
             self.first_seen = np.concatenate([self.first_seen, t[new]])
             self.newest_first_seen = max(self.newest_first_seen, float(t[new].max()))
-            self.pos = np.concatenate([self.pos, pos[new]])
-            self.vel = np.concatenate([self.vel, vel[new]])
+            self.pos3 = np.concatenate([self.pos3, pos[:, new]], axis=1)
+            self.vel3 = np.concatenate([self.vel3, vel[:, new]], axis=1)
             self.votes = np.concatenate([self.votes, np.zeros((k, self.votes.shape[1]), np.int64)])
             self._select(np.argsort(self.track_id, kind="stable"))
             # Rows moved: find the updated and the new rows again, then vote once for each.
@@ -199,8 +217,8 @@ class TrackTable:
         self.track_id = self.track_id[index]
         self.t_obs = self.t_obs[index]
         self.first_seen = self.first_seen[index]
-        self.pos = self.pos[index]
-        self.vel = self.vel[index]
+        self.pos3 = self.pos3[:, index]
+        self.vel3 = self.vel3[:, index]
         self.votes = self.votes[index]
 
     def class_code_of(self, i: int) -> int:
