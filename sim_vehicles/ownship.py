@@ -65,12 +65,30 @@ class Ownship:
         self.touchdown_s: float | None = None
         self.path_length_m = 0.0
         self.hover_time_s = 0.0
+        self.after_takeoff: Mode = "route"
+        self.speed_limit_m_s: float | None = None  # DO_CHANGE_SPEED
+        self.goto_land = True
 
     # ------------------------------------------------------------- commands
-    def depart(self, t_s: float) -> None:
+    def set_route(self, route_xy_m: NDArray[np.float64], cruise_alt_m: float, destination_z_m: float) -> None:
+        """A new route from the current position (the autopilot's mission)."""
+        here = np.array([[self.s.x_m, self.s.y_m]])
+        self.route = np.vstack([here, np.asarray(route_xy_m, float)])
+        self.wp = 1
+        self.cruise_alt_m = cruise_alt_m
+        self.destination_z_m = destination_z_m
+
+    def depart(self, t_s: float, then: Mode = "route") -> None:
+        """Vertical take-off to cruise altitude, then fly the route (or hover)."""
         self.mode = "takeoff"
-        self.takeoff_s = t_s
+        self.after_takeoff = then
+        if self.takeoff_s is None or self.touchdown_s is not None:
+            self.takeoff_s = t_s
+        self.touchdown_s = None
         self.target_alt_m = self.cruise_alt_m
+
+    def land_here(self, ground_z_m: float) -> None:
+        self._start_landing(ground_z_m)
 
     def hover(self, alt_m: float | None = None) -> None:
         self.mode = "hover"
@@ -85,10 +103,14 @@ class Ownship:
         self.mode = "offset"
         self.offset_m = offset_m
 
-    def goto(self, x_m: float, y_m: float, land_z_m: float) -> None:
+    def goto(self, x_m: float, y_m: float, land_z_m: float | None, alt_m: float | None = None) -> None:
+        """Fly to a point; land there at ``land_z_m``, or hover on arrival when it is None."""
         self.mode = "goto"
         self.goto_xy = (x_m, y_m)
-        self.land_z_m = land_z_m
+        self.goto_land = land_z_m is not None
+        self.land_z_m = land_z_m if land_z_m is not None else self.land_z_m
+        if alt_m is not None:
+            self.target_alt_m = alt_m
 
     def resume(self) -> None:
         self.mode = "route"
@@ -147,8 +169,9 @@ class Ownship:
         s, c = self.s, self.config
         if self.mode in ("landed", "takeoff", "hover", "land"):
             return 0.0, s.course_rad
+        cruise = c.cruise_m_s if self.speed_limit_m_s is None else min(c.cruise_m_s, self.speed_limit_m_s)
         if self.mode == "heading":
-            return c.cruise_m_s, self.target_course_rad
+            return cruise, self.target_course_rad
         if self.mode == "goto":
             assert self.goto_xy is not None
             return self._approach(*self.goto_xy)
@@ -160,25 +183,27 @@ class Ownship:
             right = np.array([along[1], -along[0]])
             xt = float(np.dot(np.array([s.x_m, s.y_m]) - a, right))
             correction = _clip((self.offset_m - xt) / 500.0, -1.0, 1.0) * math.radians(30.0)
-            return c.cruise_m_s, (leg + correction) % (2 * math.pi)
+            return cruise, (leg + correction) % (2 * math.pi)
         final = self.wp == len(self.route) - 1
         if final:
             return self._approach(float(b[0]), float(b[1]))
-        return c.cruise_m_s, math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
+        return cruise, math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
 
     def _approach(self, x: float, y: float) -> tuple[float, float]:
         """Fly to a point and stop on it with bounded deceleration."""
         s, c = self.s, self.config
         d = math.hypot(x - s.x_m, y - s.y_m)
         # 90 % of the deceleration limit, so the rate-limited speed can follow the profile to the end.
-        speed = min(c.cruise_m_s, math.sqrt(2.0 * 0.9 * c.decel_m_s2 * max(d - _ARRIVE_M / 2, 0.0)))
+        cruise = c.cruise_m_s if self.speed_limit_m_s is None else min(c.cruise_m_s, self.speed_limit_m_s)
+        speed = min(cruise, math.sqrt(2.0 * 0.9 * c.decel_m_s2 * max(d - _ARRIVE_M / 2, 0.0)))
         course = math.atan2(x - s.x_m, y - s.y_m) % (2 * math.pi) if d > 0.5 else s.course_rad
         return speed, course
 
     def _transitions(self) -> None:
         s = self.s
         if self.mode == "takeoff" and s.z_m >= self.cruise_alt_m - 0.01:
-            self.mode = "route"
+            self.mode = self.after_takeoff
+            self.target_alt_m = self.cruise_alt_m
         elif self.mode in ("route", "offset"):
             b = self.route[self.wp]
             d = math.hypot(b[0] - s.x_m, b[1] - s.y_m)
@@ -193,7 +218,11 @@ class Ownship:
                 math.hypot(self.goto_xy[0] - s.x_m, self.goto_xy[1] - s.y_m) < _ARRIVE_M
                 and s.speed_m_s < _ARRIVE_SPEED_M_S
             ):
-                self._start_landing(self.land_z_m)
+                if self.goto_land:
+                    self._start_landing(self.land_z_m)
+                else:
+                    s.speed_m_s = 0.0
+                    self.hover()
         elif self.mode == "land" and s.z_m <= self.target_alt_m + 0.01:
             s.z_m = self.target_alt_m
             s.speed_m_s = 0.0
