@@ -209,7 +209,11 @@ class Ownship:
             d = math.hypot(b[0] - s.x_m, b[1] - s.y_m)
             final = self.wp == len(self.route) - 1
             if final and d < _ARRIVE_M and s.speed_m_s < _ARRIVE_SPEED_M_S:
-                self._start_landing(self.destination_z_m)
+                if math.isnan(self.destination_z_m):  # a mission without a landing: hold at its end
+                    s.speed_m_s = 0.0
+                    self.hover(self.cruise_alt_m)
+                else:
+                    self._start_landing(self.destination_z_m)
             elif not final and d < max(self._turn_lead_m(), 30.0):
                 self.wp += 1
         elif self.mode == "goto":

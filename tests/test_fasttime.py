@@ -9,10 +9,11 @@ from pathlib import Path
 
 import pytest
 
+from sim_vehicles.placement import reference_track
 from tests.conftest import CONFIGS
 from uamcas_mav.cli import main
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.fasttime import fly, reference_track
+from uamcas_mav.tools.fasttime import fly
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"

@@ -72,6 +72,7 @@ class Configuration:
     max_bank_rad: float | None  # winged: bank-limited turns
     head_on_tactic: Literal["descend_and_hover", "turn_right"]
     envelope: Envelope
+    mav_type: int  # what the simulated autopilot announces in HEARTBEAT
 
     def turn_rate_rad_s(self, speed_m_s: float) -> float:
         """Heading rate available at a speed: fixed (multicopter) or g tan(bank) / V (winged)."""
@@ -146,6 +147,7 @@ def load_configurations(path: Path) -> Configurations:
             max_bank_rad=None if bank is None else math.radians(bank),
             head_on_tactic=t.str("head_on_tactic", choices=("descend_and_hover", "turn_right")),  # type: ignore[arg-type]
             envelope=_envelope(t.table("envelope")),
+            mav_type=t.int("mav_type", min=0),
         )
         t.done()
     missing = [n for n in CONFIGURATION_NAMES if n not in by_name]

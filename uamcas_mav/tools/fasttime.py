@@ -13,8 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from sim_vehicles.intruders import BEHAVIOURS, IntruderSet, IntruderSpec
+from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.ownship import Ownship
+from sim_vehicles.placement import build_ownship, intruder_specs, reference_track
 from sim_vehicles.sensor import SensorModel, sense
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
@@ -32,9 +33,8 @@ from uamcas_mav.core.outputs import (
 )
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands
-from uamcas_mav.scenario import Encounter, Scenario
+from uamcas_mav.scenario import Scenario
 
-_DIRECTION_OFFSET_RAD = {"head-on": math.pi, "right": -math.pi / 2, "left": math.pi / 2, "same-direction": 0.0}
 _GROUND_CHECK_DT_S = 1.0
 
 
@@ -72,78 +72,6 @@ class FlightResult:
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def _ownship(islands: Islands, route: str, configuration: str) -> Ownship:
-    geo = islands.geography
-    r = geo.routes[route]
-    dest = geo.vertiports[r.via[-1]]
-    return Ownship(
-        islands.configurations[configuration],
-        r.xy_m,
-        geo.cruise_altitude_m,
-        0.0,
-        dest.elevation_amsl_m - geo.frame.origin_alt_amsl_m,
-    )
-
-
-def reference_track(islands: Islands, route: str, configuration: str, dt_s: float = 0.1) -> tuple[float, np.ndarray]:
-    """Fly the route with no intruders: (flight time take-off to touch-down, samples t, x, y)."""
-    own = _ownship(islands, route, configuration)
-    own.depart(0.0)
-    samples = []
-    while not own.landed and own.s.t_s < 20_000:
-        own.step(dt_s)
-        samples.append((own.s.t_s, own.s.x_m, own.s.y_m))
-    assert own.touchdown_s is not None, "reference flight did not land"
-    return own.touchdown_s, np.array(samples)
-
-
-def _specs(islands: Islands, scenario: Scenario, configuration: str, departure_s: float) -> list[IntruderSpec]:
-    geo = islands.geography
-    codes = {name: c.code for name, c in islands.intruders.classes.items()}
-    specs = []
-    tracks_cache: dict[str, np.ndarray] = {}
-    for e in scenario.intruders:
-        p = e.placement
-        if isinstance(p, Encounter):
-            loc = geo.locations[p.location]
-            if loc.route not in tracks_cache:
-                tracks_cache[loc.route] = reference_track(islands, loc.route, configuration)[1]
-            samples = tracks_cache[loc.route]
-            lat, lon, course = geo.location_point(p.location)
-            lx, ly, _ = geo.frame.to_local(lat, lon, 0.0)
-            k = int(np.argmin(np.hypot(samples[:, 1] - lx, samples[:, 2] - ly)))
-            meet_s = departure_s + float(samples[k, 0])
-            icourse = course + _DIRECTION_OFFSET_RAD[p.direction]
-            right = np.array([math.cos(course), -math.sin(course)])
-            meet = np.array([float(lx), float(ly)]) + right * p.miss_m
-            vel = np.array([math.sin(icourse), math.cos(icourse)]) * p.speed_m_s
-            start = meet - vel * p.lead_s
-            specs.append(
-                IntruderSpec(
-                    e.track_id,
-                    codes[e.class_name],
-                    BEHAVIOURS[e.behaviour],
-                    meet_s - p.lead_s,
-                    (float(start[0]), float(start[1]), p.altitude_m),
-                    (float(vel[0]), float(vel[1]), 0.0),
-                )
-            )
-        else:
-            x, y, _ = geo.frame.to_local(p.lat_deg, p.lon_deg, 0.0)
-            c = math.radians(p.course_deg)
-            specs.append(
-                IntruderSpec(
-                    e.track_id,
-                    codes[e.class_name],
-                    BEHAVIOURS[e.behaviour],
-                    p.appear_s,
-                    (float(x), float(y), p.altitude_m),
-                    (p.speed_m_s * math.sin(c), p.speed_m_s * math.cos(c), p.climb_m_s),
-                )
-            )
-    return specs
 
 
 def apply(own: Ownship, m: Manoeuvre, islands: Islands) -> str:
@@ -184,7 +112,7 @@ def fly(
     geo = islands.geography
     rng = np.random.default_rng(seed)
     t0 = scenario.departure_s
-    intruders = IntruderSet(_specs(islands, scenario, configuration, t0))
+    intruders = IntruderSet(intruder_specs(islands, scenario, configuration, t0))
     s = scenario.sensor
     sensor = SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s)
     sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
@@ -249,7 +177,7 @@ def fly(
     t = depart_s
 
     # ---- airborne phase.
-    own = _ownship(islands, route, configuration)
+    own = build_ownship(islands, route, configuration)
     own.s.t_s = t
     own.depart(t)
     events.append(Event(t, "clear", f"take-off on {route}", None))
