@@ -79,7 +79,7 @@ class MissionStore:
         if t == "MISSION_REQUEST_LIST":
             if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
                 return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)]
-            return [self._mav.mission_count_encode(peer[0], peer[1], len(self.items), 0, 0)]
+            return [self._mav.mission_count_encode(peer[0], peer[1], len(self.items), 0)]
         if t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
                 return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, msg.mission_type)]

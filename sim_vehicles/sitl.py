@@ -55,8 +55,17 @@ class SitlStats:
 
 
 class Sitl:
-    def __init__(self, islands: Islands, scenario: Scenario, configuration: str, *, seed: int = 0,
-                 links: dict[str, Endpoint], speedup: float = 1.0, dt_s: float = 0.05) -> None:
+    def __init__(
+        self,
+        islands: Islands,
+        scenario: Scenario,
+        configuration: str,
+        *,
+        seed: int = 0,
+        links: dict[str, Endpoint],
+        speedup: float = 1.0,
+        dt_s: float = 0.05,
+    ) -> None:
         self.islands = islands
         self.scenario = scenario
         self.dt_s = dt_s
@@ -111,13 +120,18 @@ class Sitl:
         out = ap.telemetry(t)
         if self.tick % self._sense_every == 0:
             batch = sense(self.sensor, t, self.intruders, own.position(), self.rng)
-            self._broadcast(adsb_messages(batch, self.islands.geography.frame, self.sensor_codec._tx),
-                            self.sensor_codec)
-            self.truth.append(TruthSample(t, (own.x_m, own.y_m, own.z_m),
-                                          tuple(tuple(float(v) for v in p) for p in self.intruders.pos)))
+            self._broadcast(
+                adsb_messages(batch, self.islands.geography.frame, self.sensor_codec._tx), self.sensor_codec
+            )
+            self.truth.append(
+                TruthSample(
+                    t, (own.x_m, own.y_m, own.z_m), tuple(tuple(float(v) for v in p) for p in self.intruders.pos)
+                )
+            )
         if self.tick % round(1.0 / self.dt_s) == 0:
-            hb = self.sensor_codec._tx.heartbeat_encode(mavlink.MAV_TYPE_ADSB, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                        mavlink.MAV_STATE_ACTIVE)
+            hb = self.sensor_codec._tx.heartbeat_encode(
+                mavlink.MAV_TYPE_ADSB, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+            )
             self._broadcast([hb], self.sensor_codec)
         self._broadcast(out, self.ap_codec)
         self.stats.steps += 1

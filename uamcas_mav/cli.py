@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.tools import decide
@@ -15,6 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"uamcas {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     decide.add_parser(sub)
+    sitl_cli.add_parser(sub)
     return parser
 
 

@@ -8,6 +8,7 @@ address from an ephemeral port and accepts replies only from there.
 from __future__ import annotations
 
 import asyncio
+import logging
 from collections import Counter
 from collections.abc import Callable
 
@@ -15,6 +16,7 @@ from uamcas_mav.mavlink.codec import Codec, MAVLinkMessage
 from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
 
 Handler = Callable[[MAVLinkMessage, "UdpLink"], None]
+_log = logging.getLogger(__name__)
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -39,8 +41,7 @@ class UdpLink:
         self.name = name
         self._handler = handler
         self._transport: asyncio.DatagramTransport | None = None
-        self.peer: tuple[str, int] | None = (
-            (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None)
+        self.peer: tuple[str, int] | None = (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None
         self.stats: Counter[str] = Counter()
         self.systems_seen: set[tuple[int, int]] = set()  # (system, component) heard on this link
 
@@ -48,10 +49,12 @@ class UdpLink:
         loop = asyncio.get_running_loop()
         if self.endpoint.kind == "udpin":
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), local_addr=(self.endpoint.host, self.endpoint.port))
+                lambda: _Protocol(self), local_addr=(self.endpoint.host, self.endpoint.port)
+            )
         else:
             transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), remote_addr=(self.endpoint.host, self.endpoint.port))
+                lambda: _Protocol(self), remote_addr=(self.endpoint.host, self.endpoint.port)
+            )
         self._transport = transport
         return self
 
@@ -88,4 +91,8 @@ class UdpLink:
         for msg in self.codec.decode(data):
             self.stats["rx"] += 1
             self.systems_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
-            self._handler(msg, self)
+            try:
+                self._handler(msg, self)
+            except Exception:  # a bad message must never take the link down: count and log it
+                self.stats["handler_errors"] += 1
+                _log.exception("%s: error handling %s", self.name, msg.get_type())

@@ -1,0 +1,49 @@
+"""``uamcas sitl``: the simulated vehicle, its intruders and sensor, on MAVLink/UDP."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import math
+from pathlib import Path
+
+from sim_vehicles.sitl import Sitl
+from uamcas_mav.islands import load_islands
+from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.scenario import load_scenario
+
+DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios/reference/route1.toml"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sitl", help="run the simulated vehicle over MAVLink/UDP", description=__doc__)
+    p.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO)
+    p.add_argument("--config", choices=CONFIGURATION_NAMES, default="vectored_thrust")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--gcs", default="udpout:127.0.0.1:14550", help="ground station link (QGroundControl listens here)")
+    p.add_argument("--api", default="udpout:127.0.0.1:14540", help="API link (MAVSDK listens here)")
+    p.add_argument("--cas", default="udpout:127.0.0.1:14541", help="CAS daemon link")
+    p.add_argument("--no-link", action="append", default=[], choices=("gcs", "api", "cas"), help="leave a link out")
+    p.add_argument("--speedup", type=float, default=1.0, help="sim seconds per wall second; 0: as fast as possible")
+    p.add_argument("--duration", type=float, default=3600.0, help="sim seconds to run")
+    p.add_argument("--dt", type=float, default=0.05, help="physics step, seconds")
+    p.add_argument("--islands", type=Path, default=None)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    islands = load_islands(args.islands)
+    scenario = load_scenario(args.scenario, islands)
+    links = {name: parse_endpoint(getattr(args, name)) for name in ("gcs", "api", "cas") if name not in args.no_link}
+    speedup = math.inf if args.speedup == 0 else args.speedup
+    sitl = Sitl(islands, scenario, args.config, seed=args.seed, links=links, speedup=speedup, dt_s=args.dt)
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(sitl.run(args.duration))
+    logging.getLogger("sitl").info(
+        "stopped at t=%.1f s after %d steps, %d overruns", sitl.now_s, sitl.stats.steps, sitl.stats.overruns
+    )
+    return 0
