@@ -1,0 +1,98 @@
+"""MAVSDK (the native binding, unchanged) flying the SITL over real UDP, SITL in its own process."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.mission_raw import MissionItem
+
+from tests.sitl_process import free_udp_port, sitl_process
+from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
+
+NAV_TAKEOFF, NAV_WAYPOINT, NAV_LAND, FRAME_REL = 22, 16, 21, 6  # MAVLink numbers
+CRUISE_M = 304.8
+
+
+def route_items(route) -> list[MissionItem]:
+    items = [MissionItem(0, FRAME_REL, NAV_TAKEOFF, 1, 1, 0, 0, 0, math.nan, round(route.lat_deg[0] * 1e7),
+                         round(route.lon_deg[0] * 1e7), CRUISE_M, 0)]
+    for k in range(1, len(route.lat_deg)):
+        cmd = NAV_LAND if k == len(route.lat_deg) - 1 else NAV_WAYPOINT
+        items.append(MissionItem(k, FRAME_REL, cmd, 0, 1, 0, 0, 0, math.nan, round(route.lat_deg[k] * 1e7),
+                                 round(route.lon_deg[k] * 1e7), CRUISE_M if cmd == NAV_WAYPOINT else 0.0, 0))
+    return items
+
+
+async def wait_for(get, cond, timeout_s: float, what: str):
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    last = None
+    while loop.time() < end:
+        last = await get()
+        if cond(last):
+            return last
+        await asyncio.sleep(0.1)
+    raise AssertionError(f"{what}: not reached within {timeout_s} s (last: {last})")
+
+
+@pytest.mark.asyncio
+async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
+    port = free_udp_port()
+    route = islands.geography.routes["route1"]
+    v1 = islands.geography.vertiports["V1"]
+    with sitl_process("--config", "multicopter", "--api", f"udpout:127.0.0.1:{port}", "--no-link", "gcs",
+                      "--no-link", "cas", "--speedup", "25") as proc:
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as sdk:
+            await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await sdk.first_autopilot(20.0)
+            assert system is not None
+            tel, action, mission = TelemetryAsync(system), ActionAsync(system), MissionRawAsync(system)
+
+            pos = await wait_for(tel.position, lambda p: math.isfinite(p.latitude_deg), 10, "position")
+            assert pos.latitude_deg == pytest.approx(v1.lat_deg, abs=1e-6)
+            assert pos.longitude_deg == pytest.approx(v1.lon_deg, abs=1e-6)
+            assert pos.absolute_altitude_m == pytest.approx(v1.elevation_amsl_m, abs=0.5)
+
+            items = route_items(route)
+            await mission.upload_mission(items)
+            downloaded = await mission.download_mission()
+            assert [(i.command, i.x, i.y) for i in downloaded] == [(i.command, i.x, i.y) for i in items]
+
+            await action.arm()
+            await mission.start_mission()
+            # Vertical take-off to 1,000 ft above V1 ...
+            await wait_for(tel.position, lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 30, "climb to 1,000 ft")
+            here = await tel.position()
+            assert geodesic_distance_m(v1.lat_deg, v1.lon_deg, here.latitude_deg, here.longitude_deg) < 20.0
+            # ... then along the first leg of the route.
+            moved = await wait_for(
+                tel.position,
+                lambda p: geodesic_distance_m(v1.lat_deg, v1.lon_deg, p.latitude_deg, p.longitude_deg) > 2000.0,
+                30, "2 km along the route")
+            bearing = geodesic_bearing_rad(v1.lat_deg, v1.lon_deg, moved.latitude_deg, moved.longitude_deg)
+            assert abs(math.remainder(float(bearing) - route.first_leg_bearing_rad, 2 * math.pi)) < math.radians(5)
+            assert moved.relative_altitude_m == pytest.approx(CRUISE_M, abs=1.0)
+            progress = await mission.mission_progress()
+            assert progress.total == len(items) and progress.current >= 1
+
+            # Action.goto_location, then hold.
+            target_lat, target_lon = moved.latitude_deg + 0.01, moved.longitude_deg
+            await action.goto_location(target_lat, target_lon, v1.elevation_amsl_m + 250.0, math.nan)
+            near = await wait_for(
+                tel.position,
+                lambda p: geodesic_distance_m(p.latitude_deg, p.longitude_deg, target_lat, target_lon) < 10.0,
+                30, "goto_location")
+            assert near.absolute_altitude_m == pytest.approx(v1.elevation_amsl_m + 250.0, abs=2.0)
+            await action.hold()
+            a = await tel.position()
+            await asyncio.sleep(1.0)  # 25 s of sim time
+            b = await tel.position()
+            assert geodesic_distance_m(a.latitude_deg, a.longitude_deg, b.latitude_deg, b.longitude_deg) < 5.0
+        assert proc.poll() is None
