@@ -30,6 +30,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speedup", type=float, default=1.0, help="sim seconds per wall second; 0: as fast as possible")
     p.add_argument("--duration", type=float, default=3600.0, help="sim seconds to run")
     p.add_argument("--dt", type=float, default=0.05, help="physics step, seconds")
+    p.add_argument(
+        "--lockstep",
+        action="append",
+        default=[],
+        choices=("gcs", "api", "cas"),
+        metavar="LINK",
+        help="deterministic lockstep: wait for this link's companion to acknowledge every step "
+        "(TIMESYNC echo; repeatable)",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=10.0,
+        help="wall seconds before a silent companion is dropped from the lockstep",
+    )
+    p.add_argument("--truth", type=Path, default=None, help="write the ground-truth log (JSON lines) here")
     p.add_argument("--islands", type=Path, default=None)
     p.set_defaults(func=run)
 
@@ -40,9 +56,21 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, islands)
     links = {name: parse_endpoint(getattr(args, name)) for name in ("gcs", "api", "cas") if name not in args.no_link}
     speedup = math.inf if args.speedup == 0 else args.speedup
-    sitl = Sitl(islands, scenario, args.config, seed=args.seed, links=links, speedup=speedup, dt_s=args.dt)
+    sitl = Sitl(
+        islands,
+        scenario,
+        args.config,
+        seed=args.seed,
+        links=links,
+        speedup=speedup,
+        dt_s=args.dt,
+        lockstep_peers=tuple(args.lockstep),
+        lockstep_timeout_s=args.lockstep_timeout,
+    )
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(sitl.run(args.duration))
+    if args.truth is not None:
+        sitl.write_truth(args.truth)
     logging.getLogger("sitl").info(
         "stopped at t=%.1f s after %d steps, %d overruns", sitl.now_s, sitl.stats.steps, sitl.stats.overruns
     )

@@ -5,6 +5,14 @@ intruder truth, then the sensor at its own rate (ADSB_VEHICLE from component 156
 autopilot's telemetry streams. Time is one integer tick counter times ``dt_s``; real time is a
 pacing policy on top (``speedup``), which reports overruns instead of silently lagging.
 
+Lockstep (``lockstep_peers``): after every step the autopilot sends TIMESYNC(tc1=0, ts1=sim time
+in ns) on every link; the step after it is taken only when each registered companion link has
+answered TIMESYNC(tc1 != 0, ts1 = that same value), which a companion sends once it has handled
+everything the step produced (and sent whatever it wanted to send in reply, which UDP on loopback
+delivers before the answer). A companion that stays silent for ``lockstep_timeout_s`` of wall
+time is dropped from the lockstep, logged and counted, so a dead companion cannot hang the run.
+Without registered companions lockstep runs as fast as the CPU allows.
+
 Routing (MAVLink): a message addressed to this vehicle (target system 1, component 0 or 1) is
 consumed; every other message received on one link is forwarded to the others, so a GCS sees the
 CAS daemon's STATUSTEXT and COLLISION and the daemon sees the GCS's commands to it.
@@ -13,11 +21,14 @@ CAS daemon's STATUSTEXT and COLLISION and the daemon sees the GCS's commands to 
 from __future__ import annotations
 
 import asyncio
+import json
+import logging
 import math
 import time
 from collections import Counter
 from contextlib import AsyncExitStack
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -37,6 +48,7 @@ from uamcas_mav.scenario import Scenario
 SYSTEM = 1
 AUTOPILOT_COMPONENT = 1
 SENSOR_COMPONENT = mavlink.MAV_COMP_ID_ADSB
+_log = logging.getLogger("sitl")
 
 
 @dataclass
@@ -65,6 +77,8 @@ class Sitl:
         links: dict[str, Endpoint],
         speedup: float = 1.0,
         dt_s: float = 0.05,
+        lockstep_peers: tuple[str, ...] = (),
+        lockstep_timeout_s: float = 10.0,
     ) -> None:
         self.islands = islands
         self.scenario = scenario
@@ -83,6 +97,14 @@ class Sitl:
         self.tick = 0
         self.truth: list[TruthSample] = []
         self.stats = SitlStats()
+        unknown = set(lockstep_peers) - set(links)
+        if unknown:
+            raise ValueError(f"lockstep peers {sorted(unknown)} are not links ({', '.join(links)})")
+        self.lockstep_peers = set(lockstep_peers)
+        self.lockstep_timeout_s = lockstep_timeout_s
+        self._awaiting: set[str] = set()
+        self._pending_ts = -1
+        self._acked = asyncio.Event()
 
     @property
     def now_s(self) -> float:
@@ -97,17 +119,46 @@ class Sitl:
             end_tick = round(duration_s / self.dt_s)
             while self.tick < end_tick:
                 self.step()
-                if math.isinf(self.speedup):
-                    await asyncio.sleep(0)
-                    continue
-                target = start + self.now_s / self.speedup
-                lag = time.monotonic() - target
-                if lag > 0:
-                    self.stats.overruns += lag > self.dt_s
-                    self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
+                if self.lockstep_peers:
+                    await self._handshake()
+                elif math.isinf(self.speedup):
                     await asyncio.sleep(0)
                 else:
-                    await asyncio.sleep(-lag)
+                    await self._pace(start)
+
+    async def _pace(self, start: float) -> None:
+        target = start + self.now_s / self.speedup
+        lag = time.monotonic() - target
+        if lag > 0:
+            self.stats.overruns += lag > self.dt_s
+            self.stats.max_lag_s = max(self.stats.max_lag_s, lag)
+            await asyncio.sleep(0)
+        else:
+            await asyncio.sleep(-lag)
+
+    async def _handshake(self) -> None:
+        self._pending_ts = self.tick * round(self.dt_s * 1e9)
+        self._awaiting = set(self.lockstep_peers)
+        self._acked.clear()
+        self._broadcast([self.ap_codec._tx.timesync_encode(0, self._pending_ts)], self.ap_codec)
+        try:
+            await asyncio.wait_for(self._acked.wait(), self.lockstep_timeout_s)
+        except TimeoutError:
+            for name in sorted(self._awaiting):
+                _log.warning(
+                    "lockstep: %s silent for %.1f s at t=%.2f s, dropped from the lockstep",
+                    name,
+                    self.lockstep_timeout_s,
+                    self.now_s,
+                )
+                self.stats.routed[f"lockstep_dropped_{name}"] += 1
+            self.lockstep_peers -= self._awaiting
+
+    def write_truth(self, path: Path) -> None:
+        """Ground truth, one JSON line per sensor step (the metrics use this, never the tracks)."""
+        with path.open("w") as fh:
+            for s in self.truth:
+                fh.write(json.dumps({"t_s": round(s.t_s, 6), "own": s.own, "intruders": s.intruders}) + "\n")
 
     def step(self) -> None:
         """One physics step and everything due in it."""
@@ -136,6 +187,16 @@ class Sitl:
         self._broadcast(out, self.ap_codec)
         self.stats.steps += 1
 
+    def _timesync(self, msg: Any, link: UdpLink) -> None:
+        if msg.tc1 == 0:  # a request: answer it, as an autopilot does
+            link.send_bytes(
+                self.ap_codec.encode(self.ap_codec._tx.timesync_encode(self.tick * round(self.dt_s * 1e9), msg.ts1))
+            )
+        elif msg.ts1 == self._pending_ts and link.name in self._awaiting:
+            self._awaiting.discard(link.name)
+            if not self._awaiting:
+                self._acked.set()
+
     def _broadcast(self, msgs: list[Any], codec: Codec) -> None:
         for m in msgs:
             data = codec.encode(m)
@@ -143,6 +204,9 @@ class Sitl:
                 link.send_bytes(data)
 
     def _on_message(self, msg: Any, link: UdpLink) -> None:
+        if msg.get_type() == "TIMESYNC":
+            self._timesync(msg, link)
+            return
         target_sys = getattr(msg, "target_system", 0)
         target_comp = getattr(msg, "target_component", 0)
         for_us = target_sys in (0, SYSTEM) and target_comp in (0, AUTOPILOT_COMPONENT)

@@ -20,12 +20,42 @@ CRUISE_M = 304.8
 
 
 def route_items(route) -> list[MissionItem]:
-    items = [MissionItem(0, FRAME_REL, NAV_TAKEOFF, 1, 1, 0, 0, 0, math.nan, round(route.lat_deg[0] * 1e7),
-                         round(route.lon_deg[0] * 1e7), CRUISE_M, 0)]
+    items = [
+        MissionItem(
+            0,
+            FRAME_REL,
+            NAV_TAKEOFF,
+            1,
+            1,
+            0,
+            0,
+            0,
+            math.nan,
+            round(route.lat_deg[0] * 1e7),
+            round(route.lon_deg[0] * 1e7),
+            CRUISE_M,
+            0,
+        )
+    ]
     for k in range(1, len(route.lat_deg)):
         cmd = NAV_LAND if k == len(route.lat_deg) - 1 else NAV_WAYPOINT
-        items.append(MissionItem(k, FRAME_REL, cmd, 0, 1, 0, 0, 0, math.nan, round(route.lat_deg[k] * 1e7),
-                                 round(route.lon_deg[k] * 1e7), CRUISE_M if cmd == NAV_WAYPOINT else 0.0, 0))
+        items.append(
+            MissionItem(
+                k,
+                FRAME_REL,
+                cmd,
+                0,
+                1,
+                0,
+                0,
+                0,
+                math.nan,
+                round(route.lat_deg[k] * 1e7),
+                round(route.lon_deg[k] * 1e7),
+                CRUISE_M if cmd == NAV_WAYPOINT else 0.0,
+                0,
+            )
+        )
     return items
 
 
@@ -46,8 +76,18 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
     port = free_udp_port()
     route = islands.geography.routes["route1"]
     v1 = islands.geography.vertiports["V1"]
-    with sitl_process("--config", "multicopter", "--api", f"udpout:127.0.0.1:{port}", "--no-link", "gcs",
-                      "--no-link", "cas", "--speedup", "25") as proc:
+    with sitl_process(
+        "--config",
+        "multicopter",
+        "--api",
+        f"udpout:127.0.0.1:{port}",
+        "--no-link",
+        "gcs",
+        "--no-link",
+        "cas",
+        "--speedup",
+        "25",
+    ) as proc:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as sdk:
             await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
@@ -75,7 +115,9 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             moved = await wait_for(
                 tel.position,
                 lambda p: geodesic_distance_m(v1.lat_deg, v1.lon_deg, p.latitude_deg, p.longitude_deg) > 2000.0,
-                30, "2 km along the route")
+                30,
+                "2 km along the route",
+            )
             bearing = geodesic_bearing_rad(v1.lat_deg, v1.lon_deg, moved.latitude_deg, moved.longitude_deg)
             assert abs(math.remainder(float(bearing) - route.first_leg_bearing_rad, 2 * math.pi)) < math.radians(5)
             assert moved.relative_altitude_m == pytest.approx(CRUISE_M, abs=1.0)
@@ -88,7 +130,9 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             near = await wait_for(
                 tel.position,
                 lambda p: geodesic_distance_m(p.latitude_deg, p.longitude_deg, target_lat, target_lon) < 10.0,
-                30, "goto_location")
+                30,
+                "goto_location",
+            )
             assert near.absolute_altitude_m == pytest.approx(v1.elevation_amsl_m + 250.0, abs=2.0)
             await action.hold()
             a = await tel.position()
