@@ -7,6 +7,10 @@ Behaviours (SPEC Island 3):
   the ownship along the line of sight at the closing speed it had, until it is within
   ``stop_m``; after that it flies straight on. A deliberately adversarial model: the tactical
   manoeuvre alone does not resolve the conflict, so the emergency branch is reached.
+- ``trajectory``: a CSV trajectory (``sim_vehicles.trajectory``), interpolated in time.
+- Birds, whatever their behaviour, may react once when the ownship comes within the reaction
+  range: dive, climb or no reaction, drawn from the injected generator with the strike-report
+  shares of Island 3 (dive 27 %, climb 17 %, the rest no reaction).
 """
 
 from __future__ import annotations
@@ -16,8 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-PREDICTABLE, UNPREDICTABLE = 0, 1
+from sim_vehicles.trajectory import Trajectory
+
+PREDICTABLE, UNPREDICTABLE, TRAJECTORY = 0, 1, 2
 BEHAVIOURS = {"predictable": PREDICTABLE, "unpredictable": UNPREDICTABLE}
+BIRD_CODE = 2
 
 
 @dataclass
@@ -29,10 +36,32 @@ class IntruderSpec:
     position_m: tuple[float, float, float]  # at appear_s
     velocity_m_s: tuple[float, float, float]
     stop_m: float = 0.0  # unpredictable: stop closing inside this range
+    trajectory: Trajectory | None = None  # set for behaviour TRAJECTORY
+
+
+@dataclass(frozen=True)
+class BirdReaction:
+    """Island 3 (bird strike reports): shares of dive / climb, and how hard."""
+
+    range_m: float = 600.0
+    dive_p: float = 0.27
+    climb_p: float = 0.17
+    dive_m_s: float = 6.0
+    climb_m_s: float = 3.0
 
 
 class IntruderSet:
-    def __init__(self, specs: list[IntruderSpec], react_m_s: float = 2.0) -> None:
+    def __init__(
+        self,
+        specs: list[IntruderSpec],
+        react_m_s: float = 2.0,
+        rng: np.random.Generator | None = None,
+        birds: BirdReaction | None = None,
+    ) -> None:
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self.birds = birds if birds is not None else BirdReaction()
+        self.trajectories = {i: s.trajectory for i, s in enumerate(specs) if s.trajectory is not None}
+        self.reacted = np.zeros(len(specs), bool)
         n = len(specs)
         self.track_id = np.array([s.track_id for s in specs], np.int64)
         self.class_code = np.array([s.class_code for s in specs], np.int64)
@@ -69,5 +98,21 @@ class IntruderSet:
             self.done |= chase & (rng <= self.stop_m)
             chase &= ~self.done
             self.vel[chase] = own_vel + los[chase] * self.closing_m_s[chase, None]
+        self._bird_reactions(active, own_pos)
         flown = np.clip(t_s + dt_s - self.appear_s, 0.0, dt_s)
         self.pos += self.vel * flown[:, None]
+        for i, traj in self.trajectories.items():  # CSV intruders: a few, interpolated, not integrated
+            self.pos[i], self.vel[i] = traj.at(t_s + dt_s)
+
+    def _bird_reactions(self, active: NDArray[np.bool_], own_pos: NDArray[np.float64]) -> None:
+        near = active & (self.class_code == BIRD_CODE) & ~self.reacted
+        if not near.any():
+            return
+        near &= np.linalg.norm(self.pos - own_pos, axis=1) <= self.birds.range_m
+        for i in np.flatnonzero(near):  # once per bird, seeded: the same seed gives the same reactions
+            self.reacted[i] = True
+            u = self.rng.random()
+            if u < self.birds.dive_p:
+                self.vel[i, 2] = -self.birds.dive_m_s
+            elif u < self.birds.dive_p + self.birds.climb_p:
+                self.vel[i, 2] = self.birds.climb_m_s

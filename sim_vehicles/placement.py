@@ -10,10 +10,11 @@ import math
 
 import numpy as np
 
-from sim_vehicles.intruders import BEHAVIOURS, IntruderSpec
+from sim_vehicles.intruders import BEHAVIOURS, TRAJECTORY, IntruderSpec
 from sim_vehicles.ownship import Ownship
+from sim_vehicles.trajectory import load_trajectory
 from uamcas_mav.islands import Islands
-from uamcas_mav.scenario import Encounter, Scenario
+from uamcas_mav.scenario import CsvPlacement, Encounter, Scenario
 
 _DIRECTION_OFFSET_RAD = {"head-on": math.pi, "right": -math.pi / 2, "left": math.pi / 2, "same-direction": 0.0}
 
@@ -72,6 +73,19 @@ def intruder_specs(islands: Islands, scenario: Scenario, configuration: str, dep
                     meet_s - p.lead_s,
                     (float(start[0]), float(start[1]), p.altitude_m),
                     (float(vel[0]), float(vel[1]), 0.0),
+                )
+            )
+        elif isinstance(p, CsvPlacement):
+            traj = load_trajectory(p.path, geo.frame, p.time_offset_s)
+            specs.append(
+                IntruderSpec(
+                    e.track_id,
+                    codes[e.class_name],
+                    TRAJECTORY,
+                    float(traj.t_s[0]),
+                    tuple(float(v) for v in traj.xyz_m[0]),  # type: ignore[arg-type]
+                    tuple(float(v) for v in traj.vel_m_s[0]),  # type: ignore[arg-type]
+                    trajectory=traj,
                 )
             )
         else:

@@ -1,11 +1,15 @@
 """The detection sensor: turns intruder truth into track updates (what the CAS gets).
 
-Range-limited, at a fixed update rate, with optional Gaussian position and velocity noise
-drawn from an injected, seeded generator. Latency and dropouts belong to the SITL's sensor.
+Per sweep (``rate_hz``): every intruder within ``range_m`` of the ownship, minus dropouts (each
+update lost with probability ``dropout_p``), with Gaussian position and velocity noise, reported
+``latency_s`` late (the update carries the time it was observed, not the time it arrives). All
+randomness comes from the injected, seeded generator. Defaults (docs/sitl.md): 6 km, 10 Hz, no
+noise, no latency, no dropouts.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,23 +26,43 @@ class SensorModel:
     rate_hz: float = 10.0
     position_sigma_m: float = 0.0
     velocity_sigma_m_s: float = 0.0
+    latency_s: float = 0.0
+    dropout_p: float = 0.0
 
 
-def sense(
-    model: SensorModel, t_s: float, intruders: IntruderSet, own_pos: NDArray[np.float64], rng: np.random.Generator
-) -> TrackBatch:
-    seen = intruders.active(t_s) & (np.linalg.norm(intruders.pos - own_pos, axis=1) <= model.range_m)
-    idx = np.flatnonzero(seen)
-    pos = intruders.pos[idx] + rng.normal(0.0, model.position_sigma_m, (idx.size, 3))
-    vel = intruders.vel[idx] + rng.normal(0.0, model.velocity_sigma_m_s, (idx.size, 3))
-    return TrackBatch.of(
-        intruders.track_id[idx],
-        t_s,
-        pos[:, 0],
-        pos[:, 1],
-        pos[:, 2],
-        np.hypot(vel[:, 0], vel[:, 1]),
-        course_of(vel[:, 0], vel[:, 1]),
-        vel[:, 2],
-        intruders.class_code[idx],
-    )
+class DetectionSensor:
+    def __init__(self, model: SensorModel, rng: np.random.Generator) -> None:
+        self.model = model
+        self.rng = rng
+        self._pending: deque[tuple[float, TrackBatch]] = deque()
+        self.dropped = 0
+
+    def sweep(self, t_s: float, intruders: IntruderSet, own_pos: NDArray[np.float64]) -> TrackBatch:
+        """Observe now; return what arrives now (observations at least ``latency_s`` old)."""
+        m = self.model
+        seen = intruders.active(t_s) & (np.linalg.norm(intruders.pos - own_pos, axis=1) <= m.range_m)
+        idx = np.flatnonzero(seen)
+        if m.dropout_p > 0 and idx.size:
+            keep = self.rng.random(idx.size) >= m.dropout_p
+            self.dropped += int((~keep).sum())
+            idx = idx[keep]
+        pos = intruders.pos[idx] + self.rng.normal(0.0, m.position_sigma_m, (idx.size, 3))
+        vel = intruders.vel[idx] + self.rng.normal(0.0, m.velocity_sigma_m_s, (idx.size, 3))
+        batch = TrackBatch.of(
+            intruders.track_id[idx],
+            t_s,
+            pos[:, 0],
+            pos[:, 1],
+            pos[:, 2],
+            np.hypot(vel[:, 0], vel[:, 1]),
+            course_of(vel[:, 0], vel[:, 1]),
+            vel[:, 2],
+            intruders.class_code[idx],
+        )
+        if m.latency_s <= 0:
+            return batch
+        self._pending.append((t_s, batch))
+        out = []
+        while self._pending and self._pending[0][0] <= t_s - m.latency_s + 1e-9:
+            out.append(self._pending.popleft()[1])
+        return TrackBatch.concat(*out) if out else TrackBatch.empty()

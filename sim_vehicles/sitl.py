@@ -38,7 +38,7 @@ from sim_vehicles.autopilot import Autopilot
 from sim_vehicles.emitter import adsb_messages
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.placement import intruder_specs
-from sim_vehicles.sensor import SensorModel, sense
+from sim_vehicles.sensor import DetectionSensor, SensorModel
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
@@ -88,9 +88,14 @@ class Sitl:
         self.ap_codec = Codec(SYSTEM, AUTOPILOT_COMPONENT)
         self.sensor_codec = Codec(SYSTEM, SENSOR_COMPONENT)
         self.autopilot = Autopilot(islands, configuration, self.ap_codec._tx, system=SYSTEM)
-        self.intruders = IntruderSet(intruder_specs(islands, scenario, configuration, scenario.departure_s))
+        self.intruders = IntruderSet(
+            intruder_specs(islands, scenario, configuration, scenario.departure_s), rng=self.rng
+        )
         s = scenario.sensor
-        self.sensor = SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s)
+        self.sensor = DetectionSensor(
+            SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s, s.latency_s, s.dropout_p),
+            self.rng,
+        )
         self._sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
         self._endpoints = links
         self.links: dict[str, UdpLink] = {}
@@ -170,7 +175,7 @@ class Sitl:
         self.intruders.step(t - self.dt_s, self.dt_s, own.position(), own.velocity())
         out = ap.telemetry(t)
         if self.tick % self._sense_every == 0:
-            batch = sense(self.sensor, t, self.intruders, own.position(), self.rng)
+            batch = self.sensor.sweep(t, self.intruders, own.position())
             self._broadcast(
                 adsb_messages(batch, self.islands.geography.frame, self.sensor_codec._tx), self.sensor_codec
             )

@@ -41,11 +41,17 @@ class ExplicitPlacement:
 
 
 @dataclass(frozen=True)
+class CsvPlacement:
+    path: Path  # resolved against the scenario file's folder
+    time_offset_s: float
+
+
+@dataclass(frozen=True)
 class IntruderEntry:
     track_id: int
     class_name: str
     behaviour: Literal["predictable", "unpredictable"]
-    placement: Encounter | ExplicitPlacement
+    placement: Encounter | ExplicitPlacement | CsvPlacement
 
 
 @dataclass(frozen=True)
@@ -54,6 +60,8 @@ class Sensor:
     rate_hz: float = 10.0
     position_sigma_m: float = 0.0
     velocity_sigma_m_s: float = 0.0
+    latency_s: float = 0.0
+    dropout_p: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,8 @@ def load_scenario(path: Path | str, islands: Islands) -> Scenario:
             rate_hz=t.float("rate_hz", default=sensor.rate_hz, min=0.0, exclusive_min=True, max=100.0),
             position_sigma_m=t.float("position_sigma_m", default=0.0, min=0.0),
             velocity_sigma_m_s=t.float("velocity_sigma_m_s", default=0.0, min=0.0),
+            latency_s=t.float("latency_s", default=0.0, min=0.0, max=10.0),
+            dropout_p=t.float("dropout_p", default=0.0, min=0.0, max=1.0),
         )
         t.done()
     intruders = []
@@ -104,7 +114,7 @@ def load_scenario(path: Path | str, islands: Islands) -> Scenario:
         seen_ids.add(tid)
         class_name = t.str("class", choices=tuple(islands.intruders.classes))
         behaviour = t.str("behaviour", choices=("predictable", "unpredictable"))
-        placement: Encounter | ExplicitPlacement
+        placement: Encounter | ExplicitPlacement | CsvPlacement
         cls = islands.intruders.classes[class_name]
         if t.has("encounter"):
             e = t.table("encounter")

@@ -16,7 +16,7 @@ import numpy as np
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.ownship import Ownship
 from sim_vehicles.placement import build_ownship, intruder_specs, reference_track
-from sim_vehicles.sensor import SensorModel, sense
+from sim_vehicles.sensor import DetectionSensor, SensorModel
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import (
@@ -112,9 +112,11 @@ def fly(
     geo = islands.geography
     rng = np.random.default_rng(seed)
     t0 = scenario.departure_s
-    intruders = IntruderSet(intruder_specs(islands, scenario, configuration, t0))
+    intruders = IntruderSet(intruder_specs(islands, scenario, configuration, t0), rng=rng)
     s = scenario.sensor
-    sensor = SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s)
+    sensor = DetectionSensor(
+        SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s, s.latency_s, s.dropout_p), rng
+    )
     sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
     events: list[Event] = []
     counters: dict[str, int] = {}
@@ -137,7 +139,7 @@ def fly(
         check = DepartureCheck(islands, t0)
         while not check.done:
             advance(check.next_check_s or t)
-            decision = check.step(t, sense(sensor, t, intruders, v1, rng))
+            decision = check.step(t, sensor.sweep(t, intruders, v1))
             if decision is not None:
                 events.append(
                     Event(
@@ -190,7 +192,7 @@ def fly(
     while not own.landed and t - depart_s < max_flight_s:
         if engine is not None and n % sense_every == 0:
             pos = own.own_state()
-            result = engine.step(t, pos, sense(sensor, t, intruders, pos.position(), rng))
+            result = engine.step(t, pos, sensor.sweep(t, intruders, pos.position()))
             _record(events, result, own, islands)
             for m in result.manoeuvres:
                 if isinstance(m, DivertTo):
