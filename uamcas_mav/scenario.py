@@ -116,7 +116,9 @@ def load_scenario(path: Path | str, islands: Islands) -> Scenario:
         behaviour = t.str("behaviour", choices=("predictable", "unpredictable"))
         placement: Encounter | ExplicitPlacement | CsvPlacement
         cls = islands.intruders.classes[class_name]
-        if t.has("encounter"):
+        if t.has("trajectory"):
+            placement = CsvPlacement(path.parent / t.str("trajectory"), t.float("time_offset_s", default=0.0))
+        elif t.has("encounter"):
             e = t.table("encounter")
             placement = Encounter(
                 location=e.str("location", choices=tuple(geo.locations)),
