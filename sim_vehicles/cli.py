@@ -7,6 +7,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import signal
 from pathlib import Path
 
 from sim_vehicles.sitl import Sitl
@@ -68,10 +69,24 @@ def run(args: argparse.Namespace) -> int:
         lockstep_timeout_s=args.lockstep_timeout,
     )
     with contextlib.suppress(KeyboardInterrupt):
-        asyncio.run(sitl.run(args.duration))
+        asyncio.run(_run_until_signal(sitl, args.duration))
     if args.truth is not None:
         sitl.write_truth(args.truth)
-    logging.getLogger("sitl").info(
-        "stopped at t=%.1f s after %d steps, %d overruns", sitl.now_s, sitl.stats.steps, sitl.stats.overruns
-    )
+    log = logging.getLogger("sitl")
+    log.info("stopped at t=%.1f s after %d steps, %d overruns", sitl.now_s, sitl.stats.steps, sitl.stats.overruns)
+    log.info("decode errors: %s", dict(sitl.ap_codec.errors))
+    for name, link in sitl.links.items():
+        log.info("link %s: %s", name, dict(link.stats))
+    log.info("autopilot: %s; mission: %s", dict(sitl.autopilot.stats), dict(sitl.autopilot.mission.stats))
+    log.info("routing: %s", dict(sitl.stats.routed))
     return 0
+
+
+async def _run_until_signal(sitl: Sitl, duration_s: float) -> None:
+    """Run; on SIGTERM or SIGINT stop cleanly so that the counters above are still reported."""
+    task = asyncio.create_task(sitl.run(duration_s), name="sitl")
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, task.cancel)
+    with contextlib.suppress(asyncio.CancelledError):
+        await task

@@ -220,6 +220,8 @@ class Sitl:
                 link.send_bytes(self.ap_codec.encode(reply))
         if target_sys == SYSTEM and target_comp == AUTOPILOT_COMPONENT:
             return  # addressed to the autopilot alone: consumed
+        if not for_us:
+            self.stats.routed["not_for_us"] += 1
         raw = bytes(msg.get_msgbuf())
         for name, other in self.links.items():
             if other is not link:
