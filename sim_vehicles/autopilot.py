@@ -76,6 +76,8 @@ class Autopilot:
         self._next_due = dict.fromkeys(self._intervals, 0.0)
         self.stats: Counter[str] = Counter()
         self.now_s = 0.0
+        self._geodetic_key: tuple[float, float, float] | None = None
+        self._geodetic = self.home
 
     # ------------------------------------------------------------------ state
     @property
@@ -91,9 +93,13 @@ class Autopilot:
         return self.vehicle.mode == "landed"
 
     def geodetic(self) -> tuple[float, float, float]:
+        """(lat, lon, alt AMSL) of the vehicle, computed once per step however many messages need it."""
         s = self.vehicle.s
-        lat, lon, alt = self.frame.to_geodetic(s.x_m, s.y_m, s.z_m)
-        return float(lat), float(lon), float(alt)
+        key = (s.x_m, s.y_m, s.z_m)
+        if self._geodetic_key != key:
+            lat, lon, alt = self.frame.to_geodetic(*key)
+            self._geodetic_key, self._geodetic = key, (float(lat), float(lon), float(alt))
+        return self._geodetic
 
     def _local(self, lat: float, lon: float, alt: float, frame: int) -> tuple[float, float, float]:
         x, y, _ = self.frame.to_local(lat, lon, 0.0)

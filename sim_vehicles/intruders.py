@@ -81,6 +81,8 @@ class IntruderSet:
 
     def step(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]) -> None:
         """Advance from ``t_s`` to ``t_s + dt_s``; an intruder appearing inside the step moves only from then."""
+        if self.track_id.shape[0] == 0:
+            return
         active = self.active(t_s)
         unpred = active & (self.behaviour == UNPREDICTABLE) & ~self.done
         if unpred.any():

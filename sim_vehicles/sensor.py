@@ -19,6 +19,8 @@ from sim_vehicles.intruders import IntruderSet
 from uamcas_mav.core.inputs import TrackBatch
 from uamcas_mav.geo.frame import course_of
 
+_EMPTY = TrackBatch.empty()
+
 
 @dataclass(frozen=True)
 class SensorModel:
@@ -40,6 +42,8 @@ class DetectionSensor:
     def sweep(self, t_s: float, intruders: IntruderSet, own_pos: NDArray[np.float64]) -> TrackBatch:
         """Observe now; return what arrives now (observations at least ``latency_s`` old)."""
         m = self.model
+        if intruders.track_id.shape[0] == 0 and not self._pending:
+            return _EMPTY
         seen = intruders.active(t_s) & (np.linalg.norm(intruders.pos - own_pos, axis=1) <= m.range_m)
         idx = np.flatnonzero(seen)
         if m.dropout_p > 0 and idx.size:

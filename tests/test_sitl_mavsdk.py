@@ -11,6 +11,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.mission_raw import MissionItem
+from mavsdk.plugins.telemetry import FlightMode
 
 from tests.sitl_process import free_udp_port, sitl_process
 from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
@@ -86,7 +87,7 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
         "--no-link",
         "cas",
         "--speedup",
-        "25",
+        "10",
     ) as proc:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as sdk:
@@ -108,9 +109,10 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             await action.arm()
             await mission.start_mission()
             # Vertical take-off to 1,000 ft above V1 ...
-            await wait_for(tel.position, lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 30, "climb to 1,000 ft")
-            here = await tel.position()
-            assert geodesic_distance_m(v1.lat_deg, v1.lon_deg, here.latitude_deg, here.longitude_deg) < 20.0
+            # (a sample taken during the climb, so that telemetry lag under load cannot make it a later one)
+            climbing = await wait_for(tel.position, lambda p: p.relative_altitude_m > 250.0, 60, "climb")
+            assert geodesic_distance_m(v1.lat_deg, v1.lon_deg, climbing.latitude_deg, climbing.longitude_deg) < 5.0
+            await wait_for(tel.position, lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 60, "climb to 1,000 ft")
             # ... then along the first leg of the route.
             moved = await wait_for(
                 tel.position,
@@ -135,8 +137,10 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             )
             assert near.absolute_altitude_m == pytest.approx(v1.elevation_amsl_m + 250.0, abs=2.0)
             await action.hold()
+            await asyncio.sleep(1.0)  # 10 s of sim time to brake to a hover
             a = await tel.position()
-            await asyncio.sleep(1.0)  # 25 s of sim time
+            await asyncio.sleep(1.0)
             b = await tel.position()
-            assert geodesic_distance_m(a.latitude_deg, a.longitude_deg, b.latitude_deg, b.longitude_deg) < 5.0
+            assert geodesic_distance_m(a.latitude_deg, a.longitude_deg, b.latitude_deg, b.longitude_deg) < 1.0
+            assert await tel.flight_mode() == FlightMode.HOLD
         assert proc.poll() is None
