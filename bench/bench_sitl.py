@@ -141,7 +141,6 @@ async def lockstep(islands, duration_s: float = 1400.0) -> tuple[float, float, i
                 "--no-link",
                 "api",
                 "--lockstep",
-                "cas",
                 "--duration",
                 str(duration_s),
             ],

@@ -33,18 +33,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=float, default=0.05, help="physics step, seconds")
     p.add_argument(
         "--lockstep",
-        action="append",
-        default=[],
-        choices=("gcs", "api", "cas"),
-        metavar="LINK",
-        help="deterministic lockstep: wait for this link's companion to acknowledge every step "
-        "(TIMESYNC echo; repeatable)",
+        action="store_true",
+        help="deterministic lockstep: the clock advances only when the companions on --lockstep-links "
+        "have acknowledged the previous step (TIMESYNC echo, docs/sitl.md)",
     )
+    p.add_argument("--lockstep-links", default="cas", help="comma-separated links whose companions take part")
     p.add_argument(
         "--lockstep-timeout",
         type=float,
-        default=10.0,
-        help="wall seconds before a silent companion is dropped from the lockstep",
+        default=5.0,
+        help="wall seconds before a silent companion is dropped from the lockstep; with none left, "
+        "the run goes on as fast as the CPU allows",
     )
     p.add_argument("--truth", type=Path, default=None, help="write the ground-truth log (JSON lines) here")
     p.add_argument("--islands", type=Path, default=None)
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
         links=links,
         speedup=speedup,
         dt_s=args.dt,
-        lockstep_peers=tuple(args.lockstep),
+        lockstep_peers=_lockstep_links(args, links),
         lockstep_timeout_s=args.lockstep_timeout,
     )
     with contextlib.suppress(KeyboardInterrupt):
@@ -80,6 +79,18 @@ def run(args: argparse.Namespace) -> int:
     log.info("autopilot: %s; mission: %s", dict(sitl.autopilot.stats), dict(sitl.autopilot.mission.stats))
     log.info("routing: %s", dict(sitl.stats.routed))
     return 0
+
+
+def _lockstep_links(args: argparse.Namespace, links: dict) -> tuple[str, ...]:
+    if not args.lockstep:
+        return ()
+    wanted = tuple(n.strip() for n in args.lockstep_links.split(",") if n.strip())
+    unknown = [n for n in wanted if n not in links]
+    if unknown:
+        raise SystemExit(
+            f"uamcas sitl: --lockstep-links names {unknown}, which are not links here ({', '.join(links)})"
+        )
+    return wanted
 
 
 async def _run_until_signal(sitl: Sitl, duration_s: float) -> None:

@@ -105,6 +105,7 @@ class Sitl:
         unknown = set(lockstep_peers) - set(links)
         if unknown:
             raise ValueError(f"lockstep peers {sorted(unknown)} are not links ({', '.join(links)})")
+        self.lockstep = bool(lockstep_peers)
         self.lockstep_peers = set(lockstep_peers)
         self.lockstep_timeout_s = lockstep_timeout_s
         self._awaiting: set[str] = set()
@@ -126,7 +127,7 @@ class Sitl:
                 self.step()
                 if self.lockstep_peers:
                     await self._handshake()
-                elif math.isinf(self.speedup):
+                elif self.lockstep or math.isinf(self.speedup):  # lockstep with no companion (left): full speed
                     await asyncio.sleep(0)
                 else:
                     await self._pace(start)

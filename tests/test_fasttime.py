@@ -47,20 +47,20 @@ def test_reference_flight_matches_the_table1_method(islands) -> None:
     """Simulated T_S vs the paper's t = d / v per phase; the difference is the acceleration,
     deceleration and turns, which Table 1 ignores."""
     geo = islands.geography
-    for config in CONFIGS:
+    for config, route_name in [(c, r) for c in CONFIGS for r in ("route1", "route2")]:
         c = islands.configurations[config]
-        route = geo.routes["route1"]
+        route = geo.routes[route_name]
         dest_z = geo.vertiports["V2"].elevation_amsl_m - geo.frame.origin_alt_amsl_m
         theory = (
             geo.cruise_altitude_m / c.climb_m_s
             + route.length_m / c.cruise_m_s
             + (geo.cruise_altitude_m - dest_z) / c.descent_m_s
         )
-        flown, _ = reference_track(islands, "route1", config)
+        flown, _ = reference_track(islands, route_name, config)
         # Accelerating to and from cruise costs v / (2 a) each way; the approach flies 90 % of the
         # deceleration limit, and fly-by turns cut corners.
         slack = c.cruise_m_s / (2 * c.accel_m_s2) + c.cruise_m_s / (2 * c.decel_m_s2)
-        assert theory <= flown <= theory + slack + 5.0, (config, theory, flown)
+        assert theory <= flown <= theory + slack + 5.0, (config, route_name, theory, flown)
 
 
 def test_same_scenario_and_seed_give_the_same_result(islands, scenario5) -> None:

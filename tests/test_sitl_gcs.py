@@ -150,3 +150,57 @@ def test_params_and_message_interval(gcs) -> None:
         stamps.append(recv(gcs, "GLOBAL_POSITION_INT").time_boot_ms)
     gaps = {b - a for a, b in itertools.pairwise(stamps)}
     assert gaps == {500}
+
+
+def test_guided_position_target_and_mission_set_current(gcs) -> None:
+    guided = 4 if gcs.config == "multicopter" else 15
+    assert command(gcs, M.MAV_CMD_DO_SET_MODE, 1, guided) == M.MAV_RESULT_ACCEPTED
+    assert command(gcs, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+    assert command(gcs, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 40) == M.MAV_RESULT_ACCEPTED
+    start = recv(gcs, "GLOBAL_POSITION_INT", timeout=20, cond=lambda m: m.relative_alt > 39_000)
+    target_lat = start.lat + 30_000  # 0.003 deg, about 330 m north
+    gcs.mav.set_position_target_global_int_send(
+        0,
+        1,
+        1,
+        M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        0b110111111000,
+        target_lat,
+        start.lon,
+        40.0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+    # within 4 m of the target (1e-7 deg of latitude is 1.1 cm)
+    there = recv(gcs, "GLOBAL_POSITION_INT", timeout=20, cond=lambda m: abs(m.lat - target_lat) < 400)
+    assert abs(there.lon - start.lon) < 100 and there.relative_alt == pytest.approx(40_000, abs=500)
+    # A three-item mission, then MISSION_SET_CURRENT.
+    gcs.mav.mission_count_send(1, 1, 3, 0)
+    for seq in range(3):
+        assert recv(gcs, "MISSION_REQUEST_INT").seq == seq
+        gcs.mav.mission_item_int_send(
+            1,
+            1,
+            seq,
+            M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            M.MAV_CMD_NAV_WAYPOINT,
+            0,
+            1,
+            0,
+            0,
+            0,
+            math.nan,
+            start.lat + 1000 * seq,
+            start.lon,
+            40.0,
+            0,
+        )
+    assert recv(gcs, "MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
+    gcs.mav.mission_set_current_send(1, 1, 2)
+    assert recv(gcs, "MISSION_CURRENT", cond=lambda m: m.seq == 2).total == 3

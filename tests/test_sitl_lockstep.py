@@ -69,7 +69,6 @@ async def fly(tmp_path, name: str, reposition_at_s: float, scenario: str) -> tup
             "--no-link",
             "api",
             "--lockstep",
-            "cas",
             "--duration",
             "60",
             "--truth",
@@ -96,3 +95,28 @@ async def test_two_lockstep_runs_give_identical_truth(tmp_path) -> None:
     assert a[0]["own"][2] == 0.0 and max(s["own"][2] for s in a) == pytest.approx(60.0, abs=0.5)
     # The same flight with the reposition one second later is a different flight: the log can tell.
     assert a[:300] == c[:300] and a[300] != c[300]  # identical until t = 30 s, then apart
+
+
+def test_lockstep_without_a_companion_runs_free(tmp_path) -> None:
+    """No companion answers: after the timeout the run goes on, as fast as the CPU allows."""
+    port = free_udp_port()
+    truth = tmp_path / "t.jsonl"
+    with sitl_process(
+        "--cas",
+        f"udpout:127.0.0.1:{port}",
+        "--no-link",
+        "gcs",
+        "--no-link",
+        "api",
+        "--lockstep",
+        "--lockstep-timeout",
+        "0.5",
+        "--duration",
+        "300",
+        "--truth",
+        str(truth),
+    ) as proc:
+        out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0
+    assert "dropped from the lockstep" in out
+    assert len(truth.read_text().splitlines()) == 3000  # 300 s at the 10 Hz sensor rate
