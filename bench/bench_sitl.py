@@ -82,11 +82,11 @@ class MissionCompanion:
 
     def on_step(self, t: float, link) -> None:
         if t == 0.05 and not self.started:
-            link.send(link.codec._tx.mission_count_encode(1, 1, len(self.items), 0))
+            link.send(link.codec.mav.mission_count_encode(1, 1, len(self.items), 0))
 
     def on_message(self, msg) -> None:
         link = self.companion.link
-        mav = link.codec._tx
+        mav = link.codec.mav
         kind = msg.get_type()
         if kind == "MISSION_REQUEST_INT":
             cmd, lat, lon, alt = self.items[msg.seq]

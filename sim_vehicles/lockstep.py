@@ -50,6 +50,6 @@ class EchoCompanion:
             if self._on_step is not None:
                 self._on_step(self.last_sim_time_s, link)
             self.steps += 1
-            link.send(self.codec._tx.timesync_encode(self.steps, msg.ts1))
+            link.send(self.codec.mav.timesync_encode(self.steps, msg.ts1))
         elif self._on_message is not None:
             self._on_message(msg)

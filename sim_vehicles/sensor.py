@@ -10,7 +10,6 @@ noise, no latency, no dropouts.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,18 +17,9 @@ from numpy.typing import NDArray
 from sim_vehicles.intruders import IntruderSet
 from uamcas_mav.core.inputs import TrackBatch
 from uamcas_mav.geo.frame import course_of
+from uamcas_mav.scenario import Sensor as SensorModel  # the scenario's [sensor] table is the model
 
 _EMPTY = TrackBatch.empty()
-
-
-@dataclass(frozen=True)
-class SensorModel:
-    range_m: float = 6000.0
-    rate_hz: float = 10.0
-    position_sigma_m: float = 0.0
-    velocity_sigma_m_s: float = 0.0
-    latency_s: float = 0.0
-    dropout_p: float = 0.0
 
 
 class DetectionSensor:

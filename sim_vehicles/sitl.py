@@ -38,7 +38,7 @@ from sim_vehicles.autopilot import Autopilot
 from sim_vehicles.emitter import adsb_messages
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.placement import intruder_specs
-from sim_vehicles.sensor import DetectionSensor, SensorModel
+from sim_vehicles.sensor import DetectionSensor
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
@@ -87,15 +87,12 @@ class Sitl:
         self.rng = np.random.default_rng(seed)
         self.ap_codec = Codec(SYSTEM, AUTOPILOT_COMPONENT)
         self.sensor_codec = Codec(SYSTEM, SENSOR_COMPONENT)
-        self.autopilot = Autopilot(islands, configuration, self.ap_codec._tx, system=SYSTEM)
+        self.autopilot = Autopilot(islands, configuration, self.ap_codec.mav, system=SYSTEM)
         self.intruders = IntruderSet(
             intruder_specs(islands, scenario, configuration, scenario.departure_s), rng=self.rng
         )
         s = scenario.sensor
-        self.sensor = DetectionSensor(
-            SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s, s.latency_s, s.dropout_p),
-            self.rng,
-        )
+        self.sensor = DetectionSensor(s, self.rng)
         self._sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
         self._endpoints = links
         self.links: dict[str, UdpLink] = {}
@@ -146,7 +143,7 @@ class Sitl:
         self._pending_ts = self.tick * round(self.dt_s * 1e9)
         self._awaiting = set(self.lockstep_peers)
         self._acked.clear()
-        self._broadcast([self.ap_codec._tx.timesync_encode(0, self._pending_ts)], self.ap_codec)
+        self._broadcast([self.ap_codec.mav.timesync_encode(0, self._pending_ts)], self.ap_codec)
         try:
             await asyncio.wait_for(self._acked.wait(), self.lockstep_timeout_s)
         except TimeoutError:
@@ -178,7 +175,7 @@ class Sitl:
         if self.tick % self._sense_every == 0:
             batch = self.sensor.sweep(t, self.intruders, own.position())
             self._broadcast(
-                adsb_messages(batch, self.islands.geography.frame, self.sensor_codec._tx), self.sensor_codec
+                adsb_messages(batch, self.islands.geography.frame, self.sensor_codec.mav), self.sensor_codec
             )
             self.truth.append(
                 TruthSample(
@@ -186,7 +183,7 @@ class Sitl:
                 )
             )
         if self.tick % round(1.0 / self.dt_s) == 0:
-            hb = self.sensor_codec._tx.heartbeat_encode(
+            hb = self.sensor_codec.mav.heartbeat_encode(
                 mavlink.MAV_TYPE_ADSB, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
             )
             self._broadcast([hb], self.sensor_codec)
@@ -196,7 +193,7 @@ class Sitl:
     def _timesync(self, msg: Any, link: UdpLink) -> None:
         if msg.tc1 == 0:  # a request: answer it, as an autopilot does
             link.send_bytes(
-                self.ap_codec.encode(self.ap_codec._tx.timesync_encode(self.tick * round(self.dt_s * 1e9), msg.ts1))
+                self.ap_codec.encode(self.ap_codec.mav.timesync_encode(self.tick * round(self.dt_s * 1e9), msg.ts1))
             )
         elif msg.ts1 == self._pending_ts and link.name in self._awaiting:
             self._awaiting.discard(link.name)

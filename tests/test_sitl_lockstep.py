@@ -19,7 +19,7 @@ def scripted(reposition_at_s: float):
     sent: set[str] = set()
 
     def on_step(t: float, link) -> None:
-        mav = link.codec._tx
+        mav = link.codec.mav
         if t >= 1.0 and "takeoff" not in sent:
             sent.add("takeoff")
             link.send(mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0))

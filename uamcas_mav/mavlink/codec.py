@@ -22,6 +22,11 @@ class Codec:
         self.errors: Counter[str] = Counter()
 
     @property
+    def mav(self) -> mavlink.MAVLink:
+        """The pymavlink object whose ``*_encode`` methods build messages from this sender."""
+        return self._tx
+
+    @property
     def system(self) -> int:
         return self._tx.srcSystem
 

@@ -16,7 +16,7 @@ import numpy as np
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.ownship import Ownship
 from sim_vehicles.placement import build_ownship, intruder_specs, reference_track
-from sim_vehicles.sensor import DetectionSensor, SensorModel
+from sim_vehicles.sensor import DetectionSensor
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import (
@@ -49,24 +49,26 @@ class Event:
 
 @dataclass(frozen=True)
 class FlightResult:
+    """One flight's metrics (ground truth). A postponed flight has no route, times or CPA (None)."""
+
     scenario: str
     configuration: str
     cas: bool
-    mode: str
     seed: int
-    route: str | None
-    destination: str | None
-    ground_delay_s: float | None
-    flight_time_s: float | None
-    air_delay_s: float | None
-    total_delay_s: float | None
-    cpa_m: float | None
-    cpa_horizontal_m: float | None
-    cpa_vertical_m: float | None
-    cpa_time_s: float | None
-    collision: bool
-    hover_time_s: float
-    path_length_m: float
+    mode: str = "in-process"
+    route: str | None = None
+    destination: str | None = None
+    ground_delay_s: float | None = None
+    flight_time_s: float | None = None
+    air_delay_s: float | None = None
+    total_delay_s: float | None = None
+    cpa_m: float | None = None
+    cpa_horizontal_m: float | None = None
+    cpa_vertical_m: float | None = None
+    cpa_time_s: float | None = None
+    collision: bool = False
+    hover_time_s: float = 0.0
+    path_length_m: float = 0.0
     events: tuple[Event, ...] = field(default=())
     counters: dict[str, int] = field(default_factory=dict)
 
@@ -114,9 +116,7 @@ def fly(
     t0 = scenario.departure_s
     intruders = IntruderSet(intruder_specs(islands, scenario, configuration, t0), rng=rng)
     s = scenario.sensor
-    sensor = DetectionSensor(
-        SensorModel(s.range_m, s.rate_hz, s.position_sigma_m, s.velocity_sigma_m_s, s.latency_s, s.dropout_p), rng
-    )
+    sensor = DetectionSensor(scenario.sensor, rng)
     sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
     events: list[Event] = []
     counters: dict[str, int] = {}
@@ -149,28 +149,7 @@ def fly(
         final = check.decisions[-1].decision
         counters.update({f"ground_{k}": v for k, v in check.tracks.drops.items()})
         if isinstance(final, Postpone):
-            return FlightResult(
-                scenario.name,
-                configuration,
-                cas,
-                "in-process",
-                seed,
-                None,
-                None,
-                None,
-                None,
-                None,
-                None,
-                None,
-                None,
-                None,
-                None,
-                False,
-                0.0,
-                0.0,
-                tuple(events),
-                counters,
-            )
+            return FlightResult(scenario.name, configuration, cas, seed, events=tuple(events), counters=counters)
         assert isinstance(final, DepartOnRoute)
         route, ground_delay = final.route, final.ground_delay_s
     assert route is not None
@@ -217,28 +196,28 @@ def fly(
     flight_time = (own.touchdown_s - depart_s) if own.touchdown_s is not None else None
     reference = reference_track(islands, route, configuration, dt_s)[0]
     air_delay = None if flight_time is None else flight_time - reference
-    has_cpa = math.isfinite(best[0])
+    cpa_fields = (
+        dict(zip(("cpa_m", "cpa_horizontal_m", "cpa_vertical_m", "cpa_time_s"), best, strict=True))
+        if math.isfinite(best[0])
+        else {}
+    )
     return FlightResult(
         scenario.name,
         configuration,
         cas,
-        "in-process",
         seed,
-        route,
-        destination if own.landed else None,
-        ground_delay,
-        flight_time,
-        air_delay,
-        None if air_delay is None or ground_delay is None else ground_delay + air_delay,
-        best[0] if has_cpa else None,
-        best[1] if has_cpa else None,
-        best[2] if has_cpa else None,
-        best[3] if has_cpa else None,
-        collision,
-        own.hover_time_s,
-        own.path_length_m,
-        tuple(events),
-        counters,
+        route=route,
+        destination=destination if own.landed else None,
+        ground_delay_s=ground_delay,
+        flight_time_s=flight_time,
+        air_delay_s=air_delay,
+        total_delay_s=None if air_delay is None or ground_delay is None else ground_delay + air_delay,
+        collision=collision,
+        hover_time_s=own.hover_time_s,
+        path_length_m=own.path_length_m,
+        events=tuple(events),
+        counters=counters,
+        **cpa_fields,
     )
 
 
