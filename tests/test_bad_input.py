@@ -171,3 +171,8 @@ def test_unknown_scenario_key_is_a_clear_error(islands, tmp_path: Path) -> None:
     p.write_text('[scenario]\nname = "x"\nkind = "airborne"\nroute = "route7"\n')
     with pytest.raises(ConfigError, match=r"scenario.route: unknown value 'route7'"):
         load_scenario(p, islands)
+
+
+def test_fractional_class_code_is_the_adapters_bug() -> None:
+    with pytest.raises(EngineInputError, match="whole numbers"):
+        TrackBatch.of([1], 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.5)

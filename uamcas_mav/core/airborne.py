@@ -182,11 +182,12 @@ class AirborneEngine:
                 and horiz.min() > env.caution_m
             ):
                 return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
-            rng = np.maximum(np.hypot(horiz, rel3[2]), 1e-9)
-            range_rate = _ONES3 @ (rel3 * (T.vel3 - own_col[:, 1:])) / rng
+            rng = np.hypot(horiz, rel3[2])
+            # Range rate times range (no division: a track exactly here is simply "not diverging").
+            rate_x_rng = _ONES3 @ (rel3 * (T.vel3 - own_col[:, 1:]))
             level = env.levels(horiz, rel3[2])
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
-            threat = level - ((level == CAUTION) & (range_rate > self._params.closing_tolerance_m_s))
+            threat = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
             urgency = threat * 1e9 - rng
             top = int(np.argmax(urgency))
             top_level = int(threat[top])

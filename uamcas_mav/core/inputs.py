@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from uamcas_mav.errors import EngineInputError
+
 
 @dataclass(frozen=True)
 class OwnState:
@@ -66,6 +68,8 @@ class TrackBatch:
     observation time of each update (its own timestamp, not the step time), ``class_code`` the
     intruder class code of Island 3 (small integers, exact as floats). One matrix, so that the
     engine validates a whole batch in one comparison, and read-only, so that it may keep views.
+    Build it with ``of`` (or ``concat``), which refuses non-integral class codes: the wire carries
+    them as integers, so a fraction is the adapter's bug, not sensor noise.
     """
 
     track_id: NDArray[np.int64]
@@ -91,6 +95,8 @@ class TrackBatch:
         fields = np.empty((len(FIELDS), ids.shape[0]))
         for row, value in enumerate((t_s, x_m, y_m, z_m, speed_m_s, course_rad, vz_m_s, class_code)):
             fields[row] = value  # broadcasts scalars
+        if not np.array_equal(fields[7], np.round(fields[7]), equal_nan=True):
+            raise EngineInputError(f"class codes must be whole numbers (Island 3 codes), got {fields[7]}")
         fields.flags.writeable = False
         ids.flags.writeable = False
         common = float(t_s) if np.ndim(t_s) == 0 else None  # type: ignore[arg-type]

@@ -90,9 +90,7 @@ class TrackTable:
         self._hi[0, 0] = now_s + _FUTURE_TOLERANCE_S
         ids = batch.track_id
         valid = (fields >= self._lo) & (fields <= self._hi)  # NaN fails every comparison
-        if self._contiguous_codes:
-            valid[7] &= np.floor(fields[7]) == fields[7]  # in range (above) and integral: a known class
-        else:
+        if not self._contiguous_codes:  # contiguous codes: the range check above is the class check
             valid[7] &= self._codes_f.take(self._codes_f.searchsorted(fields[7]), mode="clip") == fields[7]
         steady = ids.shape == self.track_id.shape
         if steady:  # every live track, each newer than the table: folded into the one check below
