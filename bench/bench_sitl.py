@@ -13,7 +13,6 @@ Run: .venv/bin/python bench/bench_sitl.py
 from __future__ import annotations
 
 import asyncio
-import math
 import subprocess
 import sys
 import time
@@ -26,7 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from sim_vehicles.intruders import PREDICTABLE, IntruderSet, IntruderSpec  # noqa: E402
-from sim_vehicles.lockstep import EchoCompanion  # noqa: E402
+from sim_vehicles.lockstep import MissionStarter  # noqa: E402
 from sim_vehicles.placement import build_ownship  # noqa: E402
 from sim_vehicles.sitl import Sitl  # noqa: E402
 from tests.sitl_process import free_udp_port  # noqa: E402
@@ -66,65 +65,9 @@ def full_step(islands, n: int, steps: int = 400) -> float:
     return (n + 1) * steps / (time.perf_counter() - t0)
 
 
-class MissionCompanion:
-    """Uploads route 1 as a mission over the link, arms and starts it, then only acknowledges steps."""
-
-    def __init__(self, islands, url: str) -> None:
-        r = islands.geography.routes["route1"]
-        self.items = [(M.MAV_CMD_NAV_TAKEOFF, r.lat_deg[0], r.lon_deg[0], 304.8)]
-        self.items += [
-            (M.MAV_CMD_NAV_WAYPOINT, la, lo, 304.8) for la, lo in zip(r.lat_deg[1:-1], r.lon_deg[1:-1], strict=True)
-        ]
-        self.items.append((M.MAV_CMD_NAV_LAND, r.lat_deg[-1], r.lon_deg[-1], 0.0))
-        self.started = False
-        self.landed_at: float | None = None
-        self.companion = EchoCompanion(url, on_step=self.on_step, on_message=self.on_message)
-
-    def on_step(self, t: float, link) -> None:
-        if t == 0.05 and not self.started:
-            link.send(link.codec.mav.mission_count_encode(1, 1, len(self.items), 0))
-
-    def on_message(self, msg) -> None:
-        link = self.companion.link
-        mav = link.codec.mav
-        kind = msg.get_type()
-        if kind == "MISSION_REQUEST_INT":
-            cmd, lat, lon, alt = self.items[msg.seq]
-            link.send(
-                mav.mission_item_int_encode(
-                    1,
-                    1,
-                    msg.seq,
-                    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                    cmd,
-                    0,
-                    1,
-                    0,
-                    0,
-                    0,
-                    math.nan,
-                    round(lat * 1e7),
-                    round(lon * 1e7),
-                    alt,
-                )
-            )
-        elif kind == "MISSION_ACK" and msg.type == 0 and not self.started:
-            self.started = True
-            link.send(mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-            link.send(mav.command_long_encode(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))
-        elif (
-            kind == "EXTENDED_SYS_STATE"
-            and self.started
-            and msg.landed_state == M.MAV_LANDED_STATE_ON_GROUND
-            and self.landed_at is None
-            and self.companion.last_sim_time_s > 10
-        ):
-            self.landed_at = self.companion.last_sim_time_s
-
-
-async def lockstep(islands, duration_s: float = 1400.0) -> tuple[float, float, int, float | None]:
+async def lockstep(islands, duration_s: float = 1400.0) -> tuple[float, float, int]:
     port = free_udp_port()
-    bench = MissionCompanion(islands, f"udpin:127.0.0.1:{port}")
+    bench = MissionStarter(islands, "route1", f"udpin:127.0.0.1:{port}", start_at_s=0.05)
     async with bench.companion:
         proc = subprocess.Popen(
             [
@@ -154,7 +97,7 @@ async def lockstep(islands, duration_s: float = 1400.0) -> tuple[float, float, i
                 t0 = time.perf_counter()
             await asyncio.sleep(0.01)
         wall = time.perf_counter() - (t0 or time.perf_counter())
-    return duration_s, wall, bench.companion.steps, bench.landed_at
+    return duration_s, wall, bench.companion.steps
 
 
 def main() -> None:
@@ -163,10 +106,10 @@ def main() -> None:
     print(f"{'N':>6} {'physics only':>14} {'full SITL step':>16}")
     for n in (10, 100, 1000):
         print(f"{n:>6} {physics(islands, n):>14,.0f} {full_step(islands, n):>16,.0f}")
-    sim, wall, steps, landed = asyncio.run(lockstep(islands))
+    sim, wall, steps = asyncio.run(lockstep(islands))
     print(
         f"lockstep over UDP: {sim:.0f} sim s in {wall:.2f} wall s = {sim / wall:.0f}x real time "
-        f"({steps} steps acknowledged, touch-down at {landed} s sim)"
+        f"({steps} steps acknowledged)"
     )
 
 

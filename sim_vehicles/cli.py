@@ -45,6 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="wall seconds before a silent companion is dropped from the lockstep; with none left, "
         "the run goes on as fast as the CPU allows",
     )
+    p.add_argument("--until-landed", action="store_true", help="stop at the first touch-down after a take-off")
     p.add_argument("--truth", type=Path, default=None, help="write the ground-truth log (JSON lines) here")
     p.add_argument("--islands", type=Path, default=None)
     p.set_defaults(func=run)
@@ -67,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep_peers=_lockstep_links(args, links),
         lockstep_timeout_s=args.lockstep_timeout,
     )
+    sitl.until_landed = args.until_landed
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(_run_until_signal(sitl, args.duration))
     if args.truth is not None:

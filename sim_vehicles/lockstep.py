@@ -9,9 +9,13 @@ times; the CAS daemon implements the same answer after its engine step.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Callable
 from typing import Any
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mavlink.udp import UdpLink
@@ -53,3 +57,57 @@ class EchoCompanion:
             link.send(self.codec.mav.timesync_encode(self.steps, msg.ts1))
         elif self._on_message is not None:
             self._on_message(msg)
+
+
+class MissionStarter:
+    """A companion that uploads a route as a mission at the first step, arms and starts it, then only
+    acknowledges steps: the flight without UAM-CAS (``uamcas run --no-cas``) and the benchmarks."""
+
+    def __init__(self, islands: Islands, route: str, url: str, start_at_s: float = 0.0) -> None:
+        M = mavlink
+        r = islands.geography.routes[route]
+        cruise = islands.geography.cruise_altitude_m
+        self.items = [(M.MAV_CMD_NAV_TAKEOFF, r.lat_deg[0], r.lon_deg[0], cruise)]
+        self.items += [
+            (M.MAV_CMD_NAV_WAYPOINT, la, lo, cruise) for la, lo in zip(r.lat_deg[1:-1], r.lon_deg[1:-1], strict=True)
+        ]
+        self.items.append((M.MAV_CMD_NAV_LAND, r.lat_deg[-1], r.lon_deg[-1], 0.0))
+        self.start_at_s = start_at_s
+        self.sent_count = False
+        self.started = False
+        self.companion = EchoCompanion(url, on_step=self.on_step, on_message=self.on_message)
+
+    def on_step(self, t: float, link: UdpLink) -> None:
+        if t >= self.start_at_s and not self.sent_count:
+            self.sent_count = True
+            link.send(link.codec.mav.mission_count_encode(1, 1, len(self.items), 0))
+
+    def on_message(self, msg: Any) -> None:
+        M = mavlink
+        link = self.companion.link
+        mav = link.codec.mav
+        kind = msg.get_type()
+        if kind == "MISSION_REQUEST_INT" and 0 <= msg.seq < len(self.items):
+            cmd, lat, lon, alt = self.items[msg.seq]
+            link.send(
+                mav.mission_item_int_encode(
+                    1,
+                    1,
+                    msg.seq,
+                    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                    cmd,
+                    0,
+                    1,
+                    0,
+                    0,
+                    0,
+                    math.nan,
+                    round(lat * 1e7),
+                    round(lon * 1e7),
+                    alt,
+                )
+            )
+        elif kind == "MISSION_ACK" and msg.type == M.MAV_MISSION_ACCEPTED and not self.started:
+            self.started = True
+            link.send(mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            link.send(mav.command_long_encode(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))

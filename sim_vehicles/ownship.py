@@ -224,9 +224,9 @@ class Ownship:
             ):
                 if self.goto_land:
                     self._start_landing(self.land_z_m)
-                else:
+                else:  # hold there, at the target altitude (which it may still be climbing or descending to)
                     s.speed_m_s = 0.0
-                    self.hover()
+                    self.hover(self.target_alt_m)
         elif self.mode == "land" and s.z_m <= self.target_alt_m + 0.01:
             s.z_m = self.target_alt_m
             s.speed_m_s = 0.0

@@ -56,6 +56,7 @@ class TruthSample:
     t_s: float
     own: tuple[float, float, float]
     intruders: tuple[tuple[float, float, float], ...]
+    landed: bool = True
 
 
 @dataclass
@@ -102,6 +103,7 @@ class Sitl:
         unknown = set(lockstep_peers) - set(links)
         if unknown:
             raise ValueError(f"lockstep peers {sorted(unknown)} are not links ({', '.join(links)})")
+        self.until_landed = False  # stop at the first touch-down after a take-off
         self.lockstep = bool(lockstep_peers)
         self.lockstep_peers = set(lockstep_peers)
         self.lockstep_timeout_s = lockstep_timeout_s
@@ -122,6 +124,9 @@ class Sitl:
             end_tick = round(duration_s / self.dt_s)
             while self.tick < end_tick:
                 self.step()
+                if self.until_landed and self.autopilot.vehicle.touchdown_s is not None:
+                    self._record_truth()  # the touch-down itself, whatever the sensor phase
+                    break
                 if self.lockstep_peers:
                     await self._handshake()
                 elif self.lockstep or math.isinf(self.speedup):  # lockstep with no companion (left): full speed
@@ -161,7 +166,10 @@ class Sitl:
         """Ground truth, one JSON line per sensor step (the metrics use this, never the tracks)."""
         with path.open("w") as fh:
             for s in self.truth:
-                fh.write(json.dumps({"t_s": round(s.t_s, 6), "own": s.own, "intruders": s.intruders}) + "\n")
+                fh.write(
+                    json.dumps({"t_s": round(s.t_s, 6), "own": s.own, "intruders": s.intruders, "landed": s.landed})
+                    + "\n"
+                )
 
     def step(self) -> None:
         """One physics step and everything due in it."""
@@ -177,11 +185,7 @@ class Sitl:
             self._broadcast(
                 adsb_messages(batch, self.islands.geography.frame, self.sensor_codec.mav), self.sensor_codec
             )
-            self.truth.append(
-                TruthSample(
-                    t, (own.x_m, own.y_m, own.z_m), tuple(tuple(float(v) for v in p) for p in self.intruders.pos)
-                )
-            )
+            self._record_truth()
         if self.tick % round(1.0 / self.dt_s) == 0:
             hb = self.sensor_codec.mav.heartbeat_encode(
                 mavlink.MAV_TYPE_ADSB, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
@@ -199,6 +203,17 @@ class Sitl:
             self._awaiting.discard(link.name)
             if not self._awaiting:
                 self._acked.set()
+
+    def _record_truth(self) -> None:
+        own = self.autopilot.vehicle.s
+        self.truth.append(
+            TruthSample(
+                self.now_s,
+                (own.x_m, own.y_m, own.z_m),
+                tuple(tuple(float(v) for v in p) for p in self.intruders.pos),
+                self.autopilot.landed,
+            )
+        )
 
     def _broadcast(self, msgs: list[Any], codec: Codec) -> None:
         for m in msgs:

@@ -7,8 +7,9 @@ import sys
 
 from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
+from uamcas_mav.daemon import cli as daemon_cli
 from uamcas_mav.errors import UamcasError
-from uamcas_mav.tools import decide
+from uamcas_mav.tools import decide, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,6 +18,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     decide.add_parser(sub)
     sitl_cli.add_parser(sub)
+    daemon_cli.add_parser(sub)
+    run.add_parser(sub)
     return parser
 
 

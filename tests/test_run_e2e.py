@@ -1,0 +1,34 @@
+"""End to end over MAVLink: ``uamcas run`` — the SITL and the CAS daemon as separate processes on free
+UDP ports, in lockstep — for every configuration, with and without UAM-CAS (SPEC scenario 5)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import CONFIGS
+from uamcas_mav.tools.run import fly
+
+SCENARIO_5 = Path(__file__).resolve().parent.parent / "scenarios/airborne/05_drone_headon_predictable.toml"
+
+
+def inside_warning(result: dict, env) -> bool:
+    return result["cpa_horizontal_m"] <= env.warning_m and result["cpa_vertical_m"] <= env.warning_half_height_m
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+def test_scenario5_over_mavlink(islands, tmp_path, config) -> None:
+    env = islands.configurations[config].envelope
+    on = fly(islands, SCENARIO_5, config, cas=True, workdir=tmp_path / "cas")
+    actions = [e["action"] for e in on["events"]]
+    expected = "DescendAndHover" if config in ("multicopter", "lift_cruise") else "TurnTo"
+    manoeuvres = [a for a in actions if not a.startswith(("phase", "DepartOnRoute"))]
+    assert manoeuvres[0].startswith(expected), actions
+    assert manoeuvres[-1] == "ResumeRoute"
+    assert on["route"] == "route1" and on["ground_delay_s"] == 0.0 and on["destination"] == "V2"
+    assert not on["collision"] and not inside_warning(on, env)
+    assert on["air_delay_s"] > 0
+    off = fly(islands, SCENARIO_5, config, cas=False, workdir=tmp_path / "nocas")
+    assert off["collision"] and inside_warning(off, env)
+    assert off["destination"] == "V2" and abs(off["air_delay_s"]) < 2.0  # the reference flight, over MAVLink

@@ -1,0 +1,1 @@
+"""The CAS companion daemon: MAVLink in, the decision core, guided-mode commands out."""

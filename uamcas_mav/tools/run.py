@@ -1,0 +1,268 @@
+"""``uamcas run``: fly a scenario end to end over MAVLink — the SITL and the CAS daemon as separate
+processes on free UDP ports, in lockstep — and compute the metrics from the SITL's ground truth.
+
+Without CAS (``--no-cas``) a plain companion uploads the planned route and starts it on schedule.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim_vehicles.lockstep import MissionStarter
+from sim_vehicles.placement import reference_track
+from uamcas_mav.geo.cpa import cpa
+from uamcas_mav.islands import Islands, load_islands
+from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.scenario import Scenario, load_scenario
+
+SITL_DT_S = 0.05
+MAX_FLIGHT_S = 4000.0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run", help="fly a scenario end to end over MAVLink (SITL + daemon, lockstep)", description=__doc__
+    )
+    p.add_argument("scenario", type=Path)
+    p.add_argument("--config", choices=CONFIGURATION_NAMES, required=True)
+    p.add_argument("--no-cas", action="store_true")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", type=Path, default=None, help="write the result here")
+    p.set_defaults(func=main)
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start(args: list[str], log: Path) -> subprocess.Popen:
+    with log.open("w") as fh:
+        return subprocess.Popen([sys.executable, "-m", "uamcas_mav", *args], stdout=fh, stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def fly(
+    islands: Islands,
+    scenario_path: Path,
+    configuration: str,
+    *,
+    cas: bool = True,
+    seed: int = 0,
+    workdir: Path | None = None,
+) -> dict[str, Any]:
+    scenario = load_scenario(scenario_path, islands)
+    work = Path(workdir or tempfile.mkdtemp(prefix="uamcas-run-"))
+    work.mkdir(parents=True, exist_ok=True)
+    truth, events = work / "truth.jsonl", work / "events.jsonl"
+    port = _free_port()
+    sitl_args = [
+        "sitl",
+        "--scenario",
+        str(scenario_path),
+        "--config",
+        configuration,
+        "--seed",
+        str(seed),
+        "--cas",
+        f"udpout:127.0.0.1:{port}",
+        "--no-link",
+        "gcs",
+        "--no-link",
+        "api",
+        "--lockstep",
+        "--until-landed",
+        "--duration",
+        str(scenario.departure_s + 1200.0 + MAX_FLIGHT_S),
+        "--truth",
+        str(truth),
+        "--dt",
+        str(SITL_DT_S),
+    ]
+    if cas:
+        daemon = _start(
+            [
+                "daemon",
+                "--master",
+                f"udpin:127.0.0.1:{port}",
+                "--config",
+                configuration,
+                "--depart-at",
+                str(scenario.departure_s),
+                "--routes",
+                _routes(scenario),
+                "--events",
+                str(events),
+            ],
+            work / "daemon.log",
+        )
+        try:
+            _wait_bound(port)
+            sitl = _start(sitl_args, work / "sitl.log")
+            sitl.wait()
+        finally:
+            _stop(daemon)
+    else:
+        asyncio.run(_fly_without_cas(islands, scenario, port, sitl_args, work))
+    samples = [json.loads(line) for line in truth.read_text().splitlines()]
+    ev = [json.loads(line) for line in events.read_text().splitlines()] if events.exists() else []
+    return metrics(islands, scenario, configuration, cas, seed, samples, ev)
+
+
+def _routes(scenario: Scenario) -> str:
+    return "route1,route2" if scenario.route == "route1" else f"{scenario.route},route1"
+
+
+def _wait_bound(port: int, timeout_s: float = 20.0) -> None:
+    """Wait until the daemon listens on its UDP port (its socket is then bound, so nothing is lost)."""
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                return  # taken: the daemon is up
+        time.sleep(0.05)
+    raise RuntimeError(f"the daemon did not bind UDP {port} within {timeout_s} s")
+
+
+async def _fly_without_cas(islands: Islands, scenario: Scenario, port: int, sitl_args: list[str], work: Path) -> None:
+    starter = MissionStarter(islands, scenario.route, f"udpin:127.0.0.1:{port}", start_at_s=scenario.departure_s)
+    async with starter.companion:
+        sitl = _start(sitl_args, work / "sitl.log")
+        while sitl.poll() is None:
+            await asyncio.sleep(0.05)
+
+
+def metrics(
+    islands: Islands,
+    scenario: Scenario,
+    configuration: str,
+    cas: bool,
+    seed: int,
+    samples: list[dict[str, Any]],
+    events: list[dict[str, Any]],
+) -> dict[str, Any]:
+    geo = islands.geography
+    env = islands.configurations[configuration].envelope
+    t = np.array([s["t_s"] for s in samples])
+    own = np.array([s["own"] for s in samples])
+    landed = np.array([s["landed"] for s in samples])
+    airborne = np.flatnonzero(~landed)
+    result: dict[str, Any] = {
+        "scenario": scenario.name,
+        "configuration": configuration,
+        "cas": cas,
+        "mode": "mavlink",
+        "seed": seed,
+        "events": events,
+    }
+    depart = next((e for e in events if e["action"].startswith("DepartOnRoute")), None)
+    postponed = any(e["action"] == "Postpone" for e in events)
+    route = depart["route"] if depart else (None if cas else scenario.route)
+    result["route"] = route
+    result["ground_delay_s"] = None if postponed else depart["ground_delay_s"] if depart else 0.0
+    if airborne.size == 0:
+        result.update(
+            destination=None,
+            flight_time_s=None,
+            air_delay_s=None,
+            total_delay_s=None,
+            cpa_m=None,
+            cpa_horizontal_m=None,
+            cpa_vertical_m=None,
+            cpa_time_s=None,
+            collision=False,
+            hover_time_s=0.0,
+            path_length_m=0.0,
+        )
+        return result
+    takeoff, touchdown = t[airborne[0] - 1] if airborne[0] > 0 else t[0], t[min(airborne[-1] + 1, len(t) - 1)]
+    flight = float(touchdown - takeoff) if landed[-1] else None
+    end_xy = own[-1, :2]
+    d = np.hypot(geo.vertiport_xy_m[:, 0] - end_xy[0], geo.vertiport_xy_m[:, 1] - end_xy[1])
+    destination = list(geo.vertiports)[int(np.argmin(d))] if landed[-1] and d.min() < 100.0 else None
+    reference = reference_track(islands, route, configuration, SITL_DT_S)[0] if route else math.nan
+    air_delay = None if flight is None else flight - reference
+    result.update(
+        destination=destination,
+        flight_time_s=flight,
+        air_delay_s=air_delay,
+        total_delay_s=None
+        if air_delay is None or result["ground_delay_s"] is None
+        else result["ground_delay_s"] + air_delay,
+    )
+    # CPA from truth: the continuous CPA inside each interval between samples.
+    best = (math.inf, math.inf, math.inf, math.nan)
+    collision = False
+    intr = np.array([s["intruders"] for s in samples])  # (samples, n, 3)
+    if intr.ndim == 3 and intr.shape[1]:
+        for k in range(len(t) - 1):
+            dt = t[k + 1] - t[k]
+            if dt <= 0:
+                continue  # the touch-down sample can share the last sensor sample's time
+            rel = intr[k] - own[k]
+            relv = (intr[k + 1] - own[k + 1] - rel) / dt
+            c = cpa(rel, relv, dt)
+            i = int(np.argmin(c.distance_m))
+            if c.distance_m[i] < best[0]:
+                best = (
+                    float(c.distance_m[i]),
+                    float(c.horizontal_m[i]),
+                    float(c.vertical_m[i]),
+                    float(t[k] + c.t_s[i]),
+                )
+            collision |= bool(
+                ((c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)).any()
+            )
+    has = math.isfinite(best[0])
+    step = np.diff(own[airborne[0] : airborne[-1] + 2], axis=0)
+    horiz_speed = np.hypot(step[:, 0], step[:, 1]) / np.diff(t[airborne[0] : airborne[-1] + 2])
+    vert_speed = np.abs(step[:, 2]) / np.diff(t[airborne[0] : airborne[-1] + 2])
+    hover = float(((horiz_speed < 1.0) & (vert_speed < 0.5)).sum() * np.median(np.diff(t)))
+    result.update(
+        cpa_m=best[0] if has else None,
+        cpa_horizontal_m=best[1] if has else None,
+        cpa_vertical_m=best[2] if has else None,
+        cpa_time_s=best[3] if has else None,
+        collision=collision,
+        hover_time_s=hover,
+        path_length_m=float(np.linalg.norm(step, axis=1).sum()),
+    )
+    return result
+
+
+def main(args: argparse.Namespace) -> int:
+    islands = load_islands()
+    result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed)
+    text = json.dumps(result, indent=2)
+    if args.json is not None:
+        args.json.write_text(text + "\n")
+    else:
+        print(text)
+    return 0
