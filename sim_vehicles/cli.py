@@ -28,7 +28,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--api", default="udpout:127.0.0.1:14540", help="API link (MAVSDK listens here)")
     p.add_argument("--cas", default="udpout:127.0.0.1:14541", help="CAS daemon link")
     p.add_argument("--no-link", action="append", default=[], choices=("gcs", "api", "cas"), help="leave a link out")
-    p.add_argument("--speedup", type=float, default=1.0, help="sim seconds per wall second; 0: as fast as possible")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        help="sim seconds per wall second (default 1; with --lockstep default as fast as possible); "
+        "0: as fast as possible",
+    )
     p.add_argument("--duration", type=float, default=3600.0, help="sim seconds to run")
     p.add_argument("--dt", type=float, default=0.05, help="physics step, seconds")
     p.add_argument(
@@ -52,11 +58,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    args.speedup_default = args.speedup is None
+    if args.speedup is None:
+        args.speedup = 1.0
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     islands = load_islands(args.islands)
     scenario = load_scenario(args.scenario, islands)
     links = {name: parse_endpoint(getattr(args, name)) for name in ("gcs", "api", "cas") if name not in args.no_link}
-    speedup = math.inf if args.speedup == 0 else args.speedup
+    # 0 means as fast as possible; so does --lockstep unless a speedup is given (then: no faster than that)
+    speedup = math.inf if args.speedup == 0 or (args.lockstep and args.speedup_default) else args.speedup
     sitl = Sitl(
         islands,
         scenario,

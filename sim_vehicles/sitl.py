@@ -129,10 +129,10 @@ class Sitl:
                     break
                 if self.lockstep_peers:
                     await self._handshake()
-                elif self.lockstep or math.isinf(self.speedup):  # lockstep with no companion (left): full speed
+                if math.isinf(self.speedup):
                     await asyncio.sleep(0)
                 else:
-                    await self._pace(start)
+                    await self._pace(start)  # in lockstep too: no faster than the speedup (to watch on a GCS)
 
     async def _pace(self, start: float) -> None:
         target = start + self.now_s / self.speedup

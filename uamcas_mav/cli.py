@@ -9,7 +9,7 @@ from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
 from uamcas_mav.daemon import cli as daemon_cli
 from uamcas_mav.errors import UamcasError
-from uamcas_mav.tools import decide, run
+from uamcas_mav.tools import decide, demo, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     sitl_cli.add_parser(sub)
     daemon_cli.add_parser(sub)
     run.add_parser(sub)
+    demo.add_parser(sub)
     return parser
 
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
@@ -32,29 +34,32 @@ def _fmt(value: float | None, unit: str, digits: int = 0) -> str:
     return "n/a" if value is None else f"{value:,.{digits}f} {unit}"
 
 
-def render(result: FlightResult, description: str) -> str:
+def render(result: FlightResult | Mapping[str, Any], description: str) -> str:
+    """The decision sequence and the metrics, for a person (``decide``, ``demo``)."""
+    r = result.to_json() if isinstance(result, FlightResult) else dict(result)
     lines = [
-        f"scenario {result.scenario}: {description}",
-        f"configuration {result.configuration}, UAM-CAS {'on' if result.cas else 'off'}, seed {result.seed}",
+        f"scenario {r['scenario']}: {description}",
+        f"configuration {r['configuration']}, UAM-CAS {'on' if r['cas'] else 'off'}, seed {r['seed']}, "
+        f"mode {r['mode']}",
         "",
         f"{'t (s)':>9}  {'phase':<10} {'track':>5}  event",
     ]
-    for e in result.events:
-        track = "-" if e.track is None else str(e.track)
-        detail = f"  [{e.detail}]" if e.detail else ""
-        lines.append(f"{e.t_s:9.1f}  {e.phase:<10} {track:>5}  {e.action}{detail}")
+    for e in r["events"]:
+        track = "-" if e["track"] is None else str(e["track"])
+        detail = f"  [{e['detail']}]" if e.get("detail") else ""
+        lines.append(f"{e['t_s']:9.1f}  {e['phase']:<10} {track:>5}  {e['action']}{detail}")
     lines += [
         "",
-        f"route {result.route or 'none'} -> landed at {result.destination or 'n/a'}; "
-        f"ground delay {_fmt(result.ground_delay_s, 's') if result.route else 'postponed'}",
-        f"flight time {_fmt(result.flight_time_s, 's', 1)}, air delay {_fmt(result.air_delay_s, 's', 1)}, "
-        f"total delay {_fmt(result.total_delay_s, 's', 1)}",
-        f"CPA {_fmt(result.cpa_m, 'm')} (horizontal {_fmt(result.cpa_horizontal_m, 'm')}, vertical "
-        f"{_fmt(result.cpa_vertical_m, 'm')}) at {_fmt(result.cpa_time_s, 's', 1)}; "
-        f"collision envelope entered: {'YES' if result.collision else 'no'}",
-        f"hover time {result.hover_time_s:.1f} s, path length {result.path_length_m / 1000:.2f} km",
+        f"route {r['route'] or 'none'} -> landed at {r['destination'] or 'n/a'}; "
+        f"ground delay {_fmt(r['ground_delay_s'], 's') if r['route'] else 'postponed'}",
+        f"flight time {_fmt(r['flight_time_s'], 's', 1)}, air delay {_fmt(r['air_delay_s'], 's', 1)}, "
+        f"total delay {_fmt(r['total_delay_s'], 's', 1)}",
+        f"CPA {_fmt(r['cpa_m'], 'm')} (horizontal {_fmt(r['cpa_horizontal_m'], 'm')}, vertical "
+        f"{_fmt(r['cpa_vertical_m'], 'm')}) at {_fmt(r['cpa_time_s'], 's', 1)}; "
+        f"collision envelope entered: {'YES' if r['collision'] else 'no'}",
+        f"hover time {r['hover_time_s']:.1f} s, path length {r['path_length_m'] / 1000:.2f} km",
     ]
-    counts = {k: v for k, v in result.counters.items() if v}
+    counts = {k: v for k, v in r.get("counters", {}).items() if v}
     if counts:
         lines.append(
             "track table counters (drops by reason, expiries): "

@@ -10,12 +10,10 @@ import argparse
 import asyncio
 import json
 import math
-import os
-import signal
 import socket
 import subprocess
-import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +25,7 @@ from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.scenario import Scenario, load_scenario
+from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 
 SITL_DT_S = 0.05
 MAX_FLIGHT_S = 4000.0
@@ -44,25 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def _start(args: list[str], log: Path) -> subprocess.Popen:
     with log.open("w") as fh:
-        return subprocess.Popen([sys.executable, "-m", "uamcas_mav", *args], stdout=fh, stderr=subprocess.STDOUT)
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.wait()
+        return start_uamcas(args, fh)
 
 
 def fly(
@@ -73,12 +56,16 @@ def fly(
     cas: bool = True,
     seed: int = 0,
     workdir: Path | None = None,
+    speedup: float = 0.0,
+    gcs: str | None = None,
 ) -> dict[str, Any]:
+    """Fly and measure. ``speedup`` 0: as fast as the lockstep allows; N: no faster than N x real time
+    (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``)."""
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix="uamcas-run-"))
     work.mkdir(parents=True, exist_ok=True)
     truth, events = work / "truth.jsonl", work / "events.jsonl"
-    port = _free_port()
+    port = free_udp_port()
     sitl_args = [
         "sitl",
         "--scenario",
@@ -89,11 +76,12 @@ def fly(
         str(seed),
         "--cas",
         f"udpout:127.0.0.1:{port}",
-        "--no-link",
-        "gcs",
+        *(["--gcs", gcs] if gcs else ["--no-link", "gcs"]),
         "--no-link",
         "api",
         "--lockstep",
+        "--speedup",
+        str(speedup),
         "--until-landed",
         "--duration",
         str(scenario.departure_s + 1200.0 + MAX_FLIGHT_S),
@@ -124,7 +112,7 @@ def fly(
             sitl = _start(sitl_args, work / "sitl.log")
             sitl.wait()
         finally:
-            _stop(daemon)
+            stop(daemon)
     else:
         asyncio.run(_fly_without_cas(islands, scenario, port, sitl_args, work))
     samples = [json.loads(line) for line in truth.read_text().splitlines()]
@@ -138,8 +126,6 @@ def _routes(scenario: Scenario) -> str:
 
 def _wait_bound(port: int, timeout_s: float = 20.0) -> None:
     """Wait until the daemon listens on its UDP port (its socket is then bound, so nothing is lost)."""
-    import time
-
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
