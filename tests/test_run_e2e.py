@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import CONFIGS
+from uamcas_mav.tools.decide import render
 from uamcas_mav.tools.run import fly
 
 SCENARIO_5 = Path(__file__).resolve().parent.parent / "scenarios/airborne/05_drone_headon_predictable.toml"
@@ -29,6 +30,8 @@ def test_scenario5_over_mavlink(islands, tmp_path, config) -> None:
     assert on["route"] == "route1" and on["ground_delay_s"] == 0.0 and on["destination"] == "V2"
     assert not on["collision"] and not inside_warning(on, env)
     assert on["air_delay_s"] > 0
+    text = render(on, "scenario 5")  # what `uamcas demo` prints
+    assert "mode mavlink" in text and "landed at V2" in text and "collision envelope entered: no" in text
     off = fly(islands, SCENARIO_5, config, cas=False, workdir=tmp_path / "nocas")
     assert off["collision"] and inside_warning(off, env)
     assert off["destination"] == "V2" and abs(off["air_delay_s"]) < 2.0  # the reference flight, over MAVLink
