@@ -41,6 +41,7 @@ SEVERITY = {
     AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
 }
 ARRIVED_M = 30.0
+LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
 class Daemon:
@@ -78,6 +79,7 @@ class Daemon:
     async def run(self) -> None:
         async with UdpLink(self.master, self.codec, self._on_message, "master") as link:
             self.link = link
+            _log.info("%s %s", LISTENING, self.master)
             try:
                 await asyncio.Event().wait()  # everything happens in _on_message, paced by the autopilot
             finally:

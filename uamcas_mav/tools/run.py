@@ -10,7 +10,6 @@ import argparse
 import asyncio
 import json
 import math
-import socket
 import subprocess
 import tempfile
 import time
@@ -21,6 +20,7 @@ import numpy as np
 
 from sim_vehicles.lockstep import MissionStarter
 from sim_vehicles.placement import reference_track
+from uamcas_mav.daemon.app import LISTENING
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
@@ -108,7 +108,7 @@ def fly(
             work / "daemon.log",
         )
         try:
-            _wait_bound(port)
+            _wait_listening(work / "daemon.log", daemon)
             sitl = _start(sitl_args, work / "sitl.log")
             sitl.wait()
         finally:
@@ -124,17 +124,16 @@ def _routes(scenario: Scenario) -> str:
     return "route1,route2" if scenario.route == "route1" else f"{scenario.route},route1"
 
 
-def _wait_bound(port: int, timeout_s: float = 20.0) -> None:
-    """Wait until the daemon listens on its UDP port (its socket is then bound, so nothing is lost)."""
+def _wait_listening(log: Path, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    """Wait until the daemon says its link is up (its socket bound: the SITL's first frames are not lost)."""
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                return  # taken: the daemon is up
+        if proc.poll() is not None:
+            raise RuntimeError(f"the daemon exited early; see {log}")
+        if LISTENING in log.read_text():
+            return
         time.sleep(0.05)
-    raise RuntimeError(f"the daemon did not bind UDP {port} within {timeout_s} s")
+    raise RuntimeError(f"the daemon did not come up within {timeout_s} s; see {log}")
 
 
 async def _fly_without_cas(islands: Islands, scenario: Scenario, port: int, sitl_args: list[str], work: Path) -> None:
