@@ -9,7 +9,6 @@ times; the CAS daemon implements the same answer after its engine step.
 from __future__ import annotations
 
 import asyncio
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -18,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.mavlink.route_mission import item_message, route_mission
 from uamcas_mav.mavlink.udp import UdpLink
 
 OnStep = Callable[[float, UdpLink], None]
@@ -64,14 +64,7 @@ class MissionStarter:
     acknowledges steps: the flight without UAM-CAS (``uamcas run --no-cas``) and the benchmarks."""
 
     def __init__(self, islands: Islands, route: str, url: str, start_at_s: float = 0.0) -> None:
-        M = mavlink
-        r = islands.geography.routes[route]
-        cruise = islands.geography.cruise_altitude_m
-        self.items = [(M.MAV_CMD_NAV_TAKEOFF, r.lat_deg[0], r.lon_deg[0], cruise)]
-        self.items += [
-            (M.MAV_CMD_NAV_WAYPOINT, la, lo, cruise) for la, lo in zip(r.lat_deg[1:-1], r.lon_deg[1:-1], strict=True)
-        ]
-        self.items.append((M.MAV_CMD_NAV_LAND, r.lat_deg[-1], r.lon_deg[-1], 0.0))
+        self.items = route_mission(islands.geography, route)
         self.start_at_s = start_at_s
         self.sent_count = False
         self.started = False
@@ -88,25 +81,7 @@ class MissionStarter:
         mav = link.codec.mav
         kind = msg.get_type()
         if kind == "MISSION_REQUEST_INT" and 0 <= msg.seq < len(self.items):
-            cmd, lat, lon, alt = self.items[msg.seq]
-            link.send(
-                mav.mission_item_int_encode(
-                    1,
-                    1,
-                    msg.seq,
-                    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                    cmd,
-                    0,
-                    1,
-                    0,
-                    0,
-                    0,
-                    math.nan,
-                    round(lat * 1e7),
-                    round(lon * 1e7),
-                    alt,
-                )
-            )
+            link.send(item_message(mav, msg.seq, self.items[msg.seq]))
         elif kind == "MISSION_ACK" and msg.type == M.MAV_MISSION_ACCEPTED and not self.started:
             self.started = True
             link.send(mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))

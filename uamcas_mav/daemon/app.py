@@ -28,6 +28,7 @@ from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
+from uamcas_mav.mavlink.route_mission import RouteItem, item_message, route_mission
 from uamcas_mav.mavlink.udp import UdpLink
 
 M = mavlink
@@ -65,7 +66,7 @@ class Daemon:
         self.own = OwnTracker(geo.frame)
         self.tracks = TrackCollector(geo.frame)
         self.handler = ArduPilotHandler(self.codec.mav, geo.frame, islands.configurations[configuration].winged)
-        self.mission: list[tuple[int, float, float, float]] = []  # (command, lat, lon, alt above V1)
+        self.mission: list[RouteItem] = []
         self._mission_sent = False
         self._diverting: DivertTo | None = None
         self._landing_commanded = False
@@ -196,39 +197,14 @@ class Daemon:
 
     # ------------------------------------------------------------------ the mission
     def _upload_route(self, route_name: str) -> None:
-        geo = self.islands.geography
-        r = geo.routes[route_name]
-        cruise = geo.cruise_altitude_m
-        self.mission = [(M.MAV_CMD_NAV_TAKEOFF, r.lat_deg[0], r.lon_deg[0], cruise)]
-        self.mission += [
-            (M.MAV_CMD_NAV_WAYPOINT, la, lo, cruise) for la, lo in zip(r.lat_deg[1:-1], r.lon_deg[1:-1], strict=True)
-        ]
-        self.mission.append((M.MAV_CMD_NAV_LAND, r.lat_deg[-1], r.lon_deg[-1], 0.0))
+        self.mission = route_mission(self.islands.geography, route_name)
         self._send(self.codec.mav.mission_count_encode(1, 1, len(self.mission), 0))
 
     def _send_item(self, seq: int) -> None:
         if not 0 <= seq < len(self.mission):
             self.stats["bad_item_request"] += 1
             return
-        cmd, lat, lon, alt = self.mission[seq]
-        self._send(
-            self.codec.mav.mission_item_int_encode(
-                1,
-                1,
-                seq,
-                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                cmd,
-                0,
-                1,
-                0,
-                0,
-                0,
-                math.nan,
-                round(lat * 1e7),
-                round(lon * 1e7),
-                alt,
-            )
-        )
+        self._send(item_message(self.codec.mav, seq, self.mission[seq]))
 
     def _mission_acked(self, msg: Any) -> None:
         if msg.type != M.MAV_MISSION_ACCEPTED or self._mission_sent or not self.mission:

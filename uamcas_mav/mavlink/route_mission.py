@@ -1,0 +1,49 @@
+"""A route of Island 1 as a MAVLink mission: vertical take-off at V1, waypoints at cruise altitude,
+landing at the destination; and the MISSION_ITEM_INT that carries one item (altitudes above V1,
+which is home, so MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.islands.geography import Geography
+
+
+class RouteItem(NamedTuple):
+    command: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # above the take-off vertiport
+
+
+def route_mission(geography: Geography, route: str) -> list[RouteItem]:
+    r = geography.routes[route]
+    cruise = geography.cruise_altitude_m
+    items = [RouteItem(mavlink.MAV_CMD_NAV_TAKEOFF, r.lat_deg[0], r.lon_deg[0], cruise)]
+    items += [
+        RouteItem(mavlink.MAV_CMD_NAV_WAYPOINT, la, lo, cruise)
+        for la, lo in zip(r.lat_deg[1:-1], r.lon_deg[1:-1], strict=True)
+    ]
+    items.append(RouteItem(mavlink.MAV_CMD_NAV_LAND, r.lat_deg[-1], r.lon_deg[-1], 0.0))
+    return items
+
+
+def item_message(mav: Any, seq: int, item: RouteItem, target: tuple[int, int] = (1, 1)) -> Any:
+    return mav.mission_item_int_encode(
+        *target,
+        seq,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        item.command,
+        0,
+        1,
+        0,
+        0,
+        0,
+        math.nan,
+        round(item.lat_deg * 1e7),
+        round(item.lon_deg * 1e7),
+        item.alt_m,
+    )
