@@ -98,6 +98,7 @@ class AirborneEngine:
         self._safe_since: float | None = None  # emergency: outside every warning envelope since
         self._recover_since: float | None = None
         self._in_collision: set[int] = set()
+        self._recovered_from: int | None = None  # the track the last clear of conflict was about
         self.collision_events = 0
 
     @property
@@ -244,7 +245,7 @@ class AirborneEngine:
                 self._go(now_s, Phase.CLEAR, None, "back on the route", out)
                 self._recover_since = None
 
-    def _threat_after_resume(self, own: OwnState, pos: np.ndarray) -> bool:
+    def _threat_after_resume(self, own: OwnState, pos: np.ndarray, rows: slice | None = None) -> bool:
         """Would a track be a threat once the ownship resumes its route?
 
         Judged from the resumed state (cruise altitude, cruise speed along the course to the
@@ -252,6 +253,9 @@ class AirborneEngine:
         vertical-flight envelope, the ownship would resume, climb or accelerate into the same
         track and flap between tactical and recovering.
         """
+        vel = self._tracks.vel
+        if rows is not None:
+            pos, vel = pos[rows], vel[rows]
         if pos.shape[0] == 0:
             return False
         env = self._cfg.envelope
@@ -260,7 +264,7 @@ class AirborneEngine:
         p_res = np.array([own.x_m, own.y_m, self._islands.geography.cruise_altitude_m])
         v_res = np.array([math.sin(course), math.cos(course), 0.0]) * self._cfg.cruise_m_s
         rel0 = pos - p_res
-        relv = self._tracks.vel - v_res
+        relv = vel - v_res
         # Now, and one hold time after resuming: a track about to enter the caution envelope counts.
         for rel in (rel0, rel0 + relv * self._params.clear_hold_s):
             horiz = np.hypot(rel[:, 0], rel[:, 1])
@@ -309,6 +313,16 @@ class AirborneEngine:
         return _Encounter(tid, class_name, geometry, rule, rule.tactical, now_s, "tactical")
 
     def _tactical(self, now_s: float, own: OwnState, i: int, pos: np.ndarray, env: Envelope, out: _Out) -> None:
+        tid = int(self._tracks.track_id[i])
+        if (
+            self._phase is Phase.RECOVERING
+            and tid == self._recovered_from
+            and not self._threat_after_resume(own, pos, slice(i, i + 1))
+        ):
+            # Hysteresis: the track we just declared clear of conflict (judged from the resumed
+            # state) re-enters the caution envelope only as the ownship accelerates out of its
+            # hover; by the same judgement it is still no threat, so no new encounter.
+            return
         self._clear_since = None
         enc = self._encounter_for(now_s, own, i)
         if self._phase is Phase.TACTICAL and self._encounter is enc:
@@ -390,6 +404,7 @@ class AirborneEngine:
 
     def _clear_of_conflict(self, now_s: float, out: _Out) -> None:
         tid = self._encounter.track_id if self._encounter else None
+        self._recovered_from = tid
         self._encounter = None
         self._clear_since = None
         if self._diverting is not None:

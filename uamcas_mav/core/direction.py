@@ -44,13 +44,16 @@ def classify(
         # A hovering drone has no course: ahead of us it closes like a head-on one.
         direction = Direction.HEAD_ON if ahead else (Direction.RIGHT if bearing > 0 else Direction.LEFT)
         return Geometry(direction, ahead, bearing)
-    dpsi = abs(float(wrap_pi(float(course_of(track_ve_m_s, track_vn_m_s)) - own_course_rad)))
-    if dpsi >= params.head_on_min_rad:
+    dpsi = float(wrap_pi(float(course_of(track_ve_m_s, track_vn_m_s)) - own_course_rad))
+    if abs(dpsi) >= params.head_on_min_rad:
         direction = Direction.HEAD_ON
-    elif dpsi <= params.same_direction_max_rad:
+    elif abs(dpsi) <= params.same_direction_max_rad:
         direction = Direction.SAME
     else:
-        direction = Direction.RIGHT if bearing > 0 else Direction.LEFT
+        # Converging: a track crossing our path from right to left flies a course to the left of ours
+        # (dpsi < 0). Its course says which side it comes from even when it is nearly dead ahead,
+        # where the sign of the bearing is noise (an encounter just past a waypoint turn, say).
+        direction = Direction.RIGHT if dpsi < 0 else Direction.LEFT
     return Geometry(direction, ahead, bearing)
 
 
