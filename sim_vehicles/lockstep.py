@@ -38,6 +38,7 @@ class EchoCompanion:
         self._on_message = on_message
         self.link = UdpLink(parse_endpoint(url), self.codec, self._handle, "companion")
         self.steps = 0
+        self._outbox: list[Any] = []
         self.last_sim_time_s = 0.0
         self.done = asyncio.Event()
 
@@ -48,11 +49,19 @@ class EchoCompanion:
     async def __aexit__(self, *exc: object) -> None:
         await self.link.__aexit__(*exc)
 
+    def send_at_next_step(self, msg: Any) -> None:
+        """Queue a message (a reply, say) to go out at the next step, before the answer: sent at
+        once, the wall clock would decide which sim step the vehicle handles it in."""
+        self._outbox.append(msg)
+
     def _handle(self, msg: Any, link: UdpLink) -> None:
         if msg.get_type() == "TIMESYNC" and msg.tc1 == 0 and msg.get_srcComponent() == 1:
             self.last_sim_time_s = msg.ts1 / 1e9
             if self._on_step is not None:
                 self._on_step(self.last_sim_time_s, link)
+            for out in self._outbox:
+                link.send(out)
+            self._outbox.clear()
             self.steps += 1
             link.send(self.codec.mav.timesync_encode(self.steps, msg.ts1))
         elif self._on_message is not None:
@@ -81,8 +90,9 @@ class MissionStarter:
         mav = link.codec.mav
         kind = msg.get_type()
         if kind == "MISSION_REQUEST_INT" and 0 <= msg.seq < len(self.items):
-            link.send(item_message(mav, msg.seq, self.items[msg.seq]))
+            self.companion.send_at_next_step(item_message(mav, msg.seq, self.items[msg.seq]))
         elif kind == "MISSION_ACK" and msg.type == M.MAV_MISSION_ACCEPTED and not self.started:
             self.started = True
-            link.send(mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
-            link.send(mav.command_long_encode(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))
+            later = self.companion.send_at_next_step
+            later(mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            later(mav.command_long_encode(1, 1, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0))

@@ -35,3 +35,11 @@ def test_scenario5_over_mavlink(islands, tmp_path, config) -> None:
     off = fly(islands, SCENARIO_5, config, cas=False, workdir=tmp_path / "nocas")
     assert off["collision"] and inside_warning(off, env)
     assert off["destination"] == "V2" and abs(off["air_delay_s"]) < 2.0  # the reference flight, over MAVLink
+
+
+def test_the_same_run_repeats_exactly(islands, tmp_path) -> None:
+    """Lockstep over real UDP with separate processes: the same scenario and seed, the same result."""
+    a = fly(islands, SCENARIO_5, "vectored_thrust", workdir=tmp_path / "a")
+    b = fly(islands, SCENARIO_5, "vectored_thrust", workdir=tmp_path / "b")
+    assert a == b
+    assert (tmp_path / "a/truth.jsonl").read_text() == (tmp_path / "b/truth.jsonl").read_text()

@@ -3,7 +3,8 @@
 This first version flies in step with the built-in SITL's lockstep: every TIMESYNC request from
 the autopilot (its sim time) is one CAS step — ground check or airborne engine — after which the
 daemon sends its commands and reports and only then answers the TIMESYNC, so the SITL's next step
-sees them. Own HEARTBEAT as component 196 (MAV_COMP_ID_OBSTACLE_AVOIDANCE); STATUSTEXT for
+sees them. Everything it sends goes out that way, replies to the autopilot included, so that a
+run repeats exactly. Own HEARTBEAT as component 196 (MAV_COMP_ID_OBSTACLE_AVOIDANCE); STATUSTEXT for
 alerts and decisions; COLLISION for each threat at 1 Hz while it lasts.
 """
 
@@ -72,6 +73,7 @@ class Daemon:
         self._landing_commanded = False
         self._last_collision_report = -math.inf
         self.link: UdpLink | None = None
+        self._outbox: list[Any] = []
         self.stats: Counter[str] = Counter()
         self.events: list[dict[str, Any]] = []
         self._event_log = event_log
@@ -91,8 +93,12 @@ class Daemon:
             self._event_log.write_text("".join(json.dumps(e) + "\n" for e in self.events))
 
     def _send(self, msg: Any) -> None:
-        assert self.link is not None
-        self.link.send(msg)
+        """Queue a message; the queue goes out at the next step, before the lockstep answer.
+
+        Sending straight from a reply to the autopilot (a mission item, say) would let the wall
+        clock decide which sim step the autopilot handles it in: the same run would not repeat.
+        """
+        self._outbox.append(msg)
 
     def _event(self, t_s: float, phase: str, action: str, track: int | None, detail: str = "", **extra: Any) -> None:
         self.events.append(
@@ -108,6 +114,9 @@ class Daemon:
             self.tracks.add(msg, self.own.t_s if math.isfinite(self.own.t_s) else 0.0)
         elif t == "TIMESYNC" and msg.tc1 == 0 and msg.get_srcComponent() == 1:
             self.step(msg.ts1 / 1e9)
+            for out in self._outbox:
+                link.send(out)
+            self._outbox.clear()
             link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # lockstep: step handled
         elif t == "MISSION_REQUEST_INT":
             self._send_item(msg.seq)
