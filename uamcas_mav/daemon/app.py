@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import AlertLevel, DepartOnRoute, DivertTo, Manoeuvre, Postpone
-from uamcas_mav.daemon.handler import ArduPilotHandler, Command
+from uamcas_mav.daemon.handler import ArduPilotHandler
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
 from uamcas_mav.islands import Islands
@@ -221,8 +221,8 @@ class Daemon:
             return
         self._mission_sent = True
         for c in (
-            self.handler._long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-            self.handler._long(M.MAV_CMD_MISSION_START, 0),
+            self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+            self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
         ):
             self._send(c.msg)
 
@@ -234,6 +234,3 @@ class Daemon:
         _, lat, lon, _ = self.mission[seq]
         la, lo, _ = self.frame.to_geodetic(self.own.x_m, self.own.y_m, 0.0)
         self.own.resume_course_rad = float(geodesic_bearing_rad(la, lo, lat, lon))
-
-
-__all__ = ["Command", "Daemon"]

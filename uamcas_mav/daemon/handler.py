@@ -49,12 +49,12 @@ class ArduPilotHandler:
         )
         self.target = target
 
-    def _long(self, cmd: int, *p: float) -> Command:
+    def command_long(self, cmd: int, *p: float) -> Command:
         params = [*p, 0, 0, 0, 0, 0, 0, 0][:7]
         return Command(self.mav.command_long_encode(*self.target, cmd, 0, *params), cmd)
 
     def _mode(self, number: int) -> Command:
-        return self._long(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+        return self.command_long(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
 
     def _reposition(self, lat: float, lon: float, alt_amsl_m: float) -> Command:
         msg = self.mav.command_int_encode(
@@ -93,7 +93,7 @@ class ArduPilotHandler:
         if isinstance(m, DivertTo):
             return [self._mode(self.guided), self._reposition(m.lat_deg, m.lon_deg, alt)]
         if isinstance(m, ResumeRoute):
-            return [self._long(M.MAV_CMD_DO_SET_MISSION_CURRENT, own.mission_seq), self._mode(self.auto)]
+            return [self.command_long(M.MAV_CMD_DO_SET_MISSION_CURRENT, own.mission_seq), self._mode(self.auto)]
         raise TypeError(f"not an airborne manoeuvre: {m!r}")
 
     def land_here(self) -> Command:
