@@ -59,6 +59,7 @@ class Autopilot:
         self.vehicle = Ownship(self.config, np.array([v1, (v1[0], v1[1] + 1.0)]), geo.cruise_altitude_m)
         self.mode = self.modes.initial
         self.armed = False
+        self.deny_modes: set[int] = set()  # fault injection (``--deny-mode``): modes it refuses to enter
         self.mission = MissionStore(mav)
         self._planned_version = -1
         self._route_items: list[int] = []  # mission seq of each route point after the start
@@ -191,7 +192,8 @@ class Autopilot:
         return M.MAV_RESULT_ACCEPTED, []
 
     def _set_mode(self, number: int) -> tuple[int, list[Any]]:
-        if number not in self.modes.modes:
+        if number not in self.modes.modes or number in self.deny_modes:
+            self.stats["mode_denied"] += 1
             return M.MAV_RESULT_DENIED, []
         self.mode = number
         b = self.behaviour
@@ -230,6 +232,9 @@ class Autopilot:
     def _reposition(self, lat: float, lon: float, alt: float, frame: int, speed: float) -> tuple[int, list[Any]]:
         if self.landed or not (math.isfinite(lat) and math.isfinite(lon)) or abs(lat) > 90 or abs(lon) > 180:
             return M.MAV_RESULT_DENIED, []
+        if self.modes.guided in self.deny_modes:
+            self.stats["mode_denied"] += 1
+            return M.MAV_RESULT_DENIED, []  # repositioning means switching to GUIDED
         self.mode = self.modes.guided
         x, y, z = self._local(lat, lon, alt, frame)
         if math.isfinite(speed) and speed > 0:

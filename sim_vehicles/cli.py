@@ -51,6 +51,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="wall seconds before a silent companion is dropped from the lockstep; with none left, "
         "the run goes on as fast as the CPU allows",
     )
+    p.add_argument(
+        "--deny-mode",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="fault injection: refuse to enter this flight mode (e.g. GUIDED), as an autopilot with a "
+        "failing pre-condition does; repeatable",
+    )
     p.add_argument("--until-landed", action="store_true", help="stop at the first touch-down after a take-off")
     p.add_argument("--truth", type=Path, default=None, help="write the ground-truth log (JSON lines) here")
     p.add_argument("--islands", type=Path, default=None)
@@ -79,6 +87,10 @@ def run(args: argparse.Namespace) -> int:
         lockstep_timeout_s=args.lockstep_timeout,
     )
     sitl.until_landed = args.until_landed
+    try:
+        sitl.autopilot.deny_modes = {sitl.autopilot.modes.number(name) for name in args.deny_mode}
+    except KeyError as exc:
+        raise SystemExit(f"uamcas sitl: --deny-mode: no flight mode {exc} here") from None
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(_run_until_signal(sitl, args.duration))
     if args.truth is not None:

@@ -14,6 +14,11 @@ from uamcas_mav.tools.run import fly
 SCENARIO_5 = Path(__file__).resolve().parent.parent / "scenarios/airborne/05_drone_headon_predictable.toml"
 
 
+def executed(result: dict) -> list[str]:
+    """The manoeuvres the autopilot accepted (the daemon reports those, not its requests)."""
+    return [e["action"] for e in result["events"] if e.get("status") == "executed"]
+
+
 def inside_warning(result: dict, env) -> bool:
     return result["cpa_horizontal_m"] <= env.warning_m and result["cpa_vertical_m"] <= env.warning_half_height_m
 
@@ -24,7 +29,7 @@ def test_scenario5_over_mavlink(islands, tmp_path, config) -> None:
     on = fly(islands, SCENARIO_5, config, cas=True, workdir=tmp_path / "cas")
     actions = [e["action"] for e in on["events"]]
     expected = "DescendAndHover" if config in ("multicopter", "lift_cruise") else "TurnTo"
-    manoeuvres = [a for a in actions if not a.startswith(("phase", "DepartOnRoute"))]
+    manoeuvres = executed(on)
     assert manoeuvres[0].startswith(expected), actions
     assert manoeuvres[-1] == "ResumeRoute"
     assert on["route"] == "route1" and on["ground_delay_s"] == 0.0 and on["destination"] == "V2"

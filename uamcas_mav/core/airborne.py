@@ -99,6 +99,7 @@ class AirborneEngine:
         self._recover_since: float | None = None
         self._in_collision: set[int] = set()
         self._recovered_from: int | None = None  # the track the last clear of conflict was about
+        self._threats: dict[int, tuple[int, float, float]] = {}
         self.collision_events = 0
 
     @property
@@ -108,6 +109,11 @@ class AirborneEngine:
     @property
     def tracks(self) -> TrackTable:
         return self._tracks
+
+    def threats(self) -> dict[int, tuple[int, float, float]]:
+        """Tracks inside their caution envelope (closing) or worse at the last step:
+        id -> (level 1 caution / 2 warning / 3 collision, horizontal m, vertical m)."""
+        return self._threats
 
     def envelope_for(self, own: OwnState) -> Envelope:
         """Forward-flight envelope, or the vertical-flight one while (nearly) hovering (SPEC Island 2)."""
@@ -182,6 +188,8 @@ class AirborneEngine:
                 and T.newest_first_seen < now_s - self._tracking.detect_window_s
                 and horiz.min() > env.caution_m
             ):
+                if self._threats:
+                    self._threats = {}
                 return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
             rng = np.hypot(horiz, rel3[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").
@@ -193,7 +201,16 @@ class AirborneEngine:
             top = int(np.argmax(urgency))
             top_level = int(threat[top])
             pos, rel = pos3.T, rel3.T  # (n, 3) views for the branches below
+            if top_level >= CAUTION:
+                idx = np.flatnonzero(threat >= CAUTION)
+                ids, vz = T.track_id[idx].tolist(), np.abs(rel3[2, idx]).tolist()
+                self._threats = dict(
+                    zip(ids, zip(threat[idx].tolist(), horiz[idx].tolist(), vz, strict=True), strict=True)
+                )
+            elif self._threats:
+                self._threats = {}
         else:
+            self._threats = {}
             pos = rel = np.zeros((0, 3))
             threat = np.zeros(0, np.int64)
             urgency = np.zeros(0)

@@ -1,19 +1,25 @@
-"""``uamcas daemon``: the companion that runs UAM-CAS beside the autopilot.
+"""``uamcas daemon``: the companion that runs UAM-CAS beside the autopilot (docs/daemon.md).
 
-This first version flies in step with the built-in SITL's lockstep: every TIMESYNC request from
-the autopilot (its sim time) is one CAS step — ground check or airborne engine — after which the
-daemon sends its commands and reports and only then answers the TIMESYNC, so the SITL's next step
-sees them. Everything it sends goes out that way, replies to the autopilot included, so that a
-run repeats exactly. Own HEARTBEAT as component 196 (MAV_COMP_ID_OBSTACLE_AVOIDANCE); STATUSTEXT for
-alerts and decisions; COLLISION for each threat at 1 Hz while it lasts.
+A thin adapter around the pure core: MAVLink in (own state, tracks), engine steps on the
+autopilot's clock, commands out through the flight stack's handler, each confirmed by its
+COMMAND_ACK. Two ways to be paced:
+
+- free-running (a real ArduPilot or PX4, or the SITL in real or accelerated time): a step as
+  soon as new own state or tracks have been read (coalesced per burst of datagrams), at the
+  autopilot's time; a 1 Hz housekeeping tick for the heartbeat, the link watch and re-sends;
+- ``--lockstep`` with the built-in SITL: every TIMESYNC request is one step at the sim time, and
+  everything the daemon sends goes out before its TIMESYNC answer, so a run repeats exactly.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import dataclasses
 import json
 import logging
 import math
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -22,15 +28,23 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
-from uamcas_mav.core.outputs import AlertLevel, DepartOnRoute, DivertTo, Manoeuvre, Postpone
-from uamcas_mav.daemon.handler import ArduPilotHandler
+from uamcas_mav.core.outputs import AlertLevel, Continue, DepartOnRoute, DivertTo, Manoeuvre, Postpone
+from uamcas_mav.daemon.authority import Authority
+from uamcas_mav.daemon.clock import AutopilotClock
+from uamcas_mav.daemon.confirm import CommandTracker, Outcome
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
+from uamcas_mav.daemon.link_watch import LinkWatch
+from uamcas_mav.daemon.mission_client import MissionClient
+from uamcas_mav.daemon.stacks import StackHandler, handler_for
+from uamcas_mav.daemon.tlog import TlogWriter
 from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
 from uamcas_mav.islands import Islands
+from uamcas_mav.islands.configurations import WARNING
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
-from uamcas_mav.mavlink.route_mission import RouteItem, item_message, route_mission
-from uamcas_mav.mavlink.udp import UdpLink
+from uamcas_mav.mavlink.link import Link, open_link
+from uamcas_mav.mavlink.route_mission import route_mission
+from uamcas_mav.mqtt.publisher import MqttPublisher
 
 M = mavlink
 COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE
@@ -43,6 +57,8 @@ SEVERITY = {
     AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
 }
 ARRIVED_M = 30.0
+AIRBORNE_M = 10.0  # above V1: a vehicle found armed and this high is flying (restart mid-flight)
+SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
@@ -55,86 +71,273 @@ class Daemon:
         *,
         departure_s: float | None = None,
         routes: tuple[str, str] = ("route1", "route2"),
-        event_log: Path | None = None,
+        log_dir: Path | None = None,
+        lockstep: bool = False,
+        mqtt_url: str | None = None,
+        vehicle_id: str = "sys1",
     ) -> None:
         self.islands = islands
+        self.configuration = configuration
         geo = islands.geography
         self.frame = geo.frame
         self.codec = Codec(1, COMPONENT)
         self.master = master
+        self.lockstep = lockstep
         self.engine = AirborneEngine(islands, configuration)
         self.departure = DepartureCheck(islands, departure_s, routes) if departure_s is not None else None
         self.own = OwnTracker(geo.frame)
         self.tracks = TrackCollector(geo.frame)
-        self.handler = ArduPilotHandler(self.codec.mav, geo.frame, islands.configurations[configuration].winged)
-        self.mission: list[RouteItem] = []
-        self._mission_sent = False
+        self.clock = AutopilotClock()
+        self.watch = LinkWatch()
+        self.confirm = CommandTracker()
+        self.missions = MissionClient(self.codec.mav)
+        self.handler: StackHandler | None = None  # known from the autopilot's first HEARTBEAT
+        self.authority: Authority | None = None
+        self.log_dir = log_dir
+        self.tlog = TlogWriter(log_dir / "session.tlog") if log_dir is not None else None
+        self.mqtt = (
+            MqttPublisher(mqtt_url, vehicle_id, log_dir / "mqtt-outbox.jsonl" if log_dir else None)
+            if mqtt_url
+            else None
+        )
+        self.link: Link | None = None
+        self._outbox: list[Any] = []
+        self._acquired = False  # the first own state has been judged: on the ground, or flying already
         self._diverting: DivertTo | None = None
         self._landing_commanded = False
-        self._last_collision_report = -math.inf
-        self.link: UdpLink | None = None
-        self._outbox: list[Any] = []
+        self._mission_started = False
+        self._last_collision_report: dict[int, float] = {}
+        self._last_heartbeat_s = -math.inf
+        self._last_setpoint_s = -math.inf
+        self._last_state_s = -math.inf
+        self._step_pending = False
         self.stats: Counter[str] = Counter()
         self.events: list[dict[str, Any]] = []
-        self._event_log = event_log
 
     # ------------------------------------------------------------------ run
     async def run(self) -> None:
-        async with UdpLink(self.master, self.codec, self._on_message, "master") as link:
-            self.link = link
-            _log.info("%s %s", LISTENING, self.master)
-            try:
-                await asyncio.Event().wait()  # everything happens in _on_message, paced by the autopilot
-            finally:
-                self._write_events()
+        tasks: list[asyncio.Task[None]] = []
+        try:
+            async with open_link(self.master, self.codec, self._on_message, "master") as link:
+                self.link = link
+                if self.tlog is not None:
+                    link.tap = self.tlog.write
+                link.on_burst = self._burst
+                _log.info("%s %s (%s)", LISTENING, self.master, "lockstep" if self.lockstep else "free-running")
+                tasks.append(asyncio.create_task(self._housekeeping(), name="housekeeping"))
+                if self.mqtt is not None:
+                    tasks.append(asyncio.create_task(self.mqtt.run(), name="mqtt"))
+                await asyncio.Event().wait()
+        finally:
+            for t in tasks:
+                t.cancel()
+            for t in tasks:
+                with contextlib.suppress(asyncio.CancelledError):
+                    await t
+            self.close()
 
-    def _write_events(self) -> None:
-        if self._event_log is not None:
-            self._event_log.write_text("".join(json.dumps(e) + "\n" for e in self.events))
+    def close(self) -> None:
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            (self.log_dir / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in self.events))
+            (self.log_dir / "stats.json").write_text(json.dumps(self.counters(), indent=1, sort_keys=True) + "\n")
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.mqtt is not None:
+            self.mqtt.close()
 
+    def counters(self) -> dict[str, Any]:
+        """Everything the daemon counted: what it did, and every input it dropped and why."""
+        link = self.link
+        return {
+            "daemon": dict(self.stats),
+            "track_inputs": dict(self.engine.tracks.drops),
+            "adsb": dict(self.tracks.stats),
+            "own_state_rejected": self.own.rejected,
+            "codec": dict(self.codec.errors),
+            "link": dict(link.stats) if link is not None else {},
+            "commands": dict(self.confirm.stats),
+            "mission": dict(self.missions.stats),
+            "mqtt": {**self.mqtt.stats, **self.mqtt.outbox.stats} if self.mqtt else {},
+            "link_losses": self.watch.losses,
+        }
+
+    async def _housekeeping(self) -> None:
+        """1 Hz on the monotonic clock: own heartbeat (free-running), link watch, steps without input."""
+        while True:
+            await asyncio.sleep(1.0)
+            now = time.monotonic()
+            if not self.lockstep:
+                self._heartbeat_out()
+            if self.watch.poll(now):
+                self._link_lost()
+            if not self.lockstep and self.watch.up:
+                self._want_step()
+                self._burst()
+
+    def _heartbeat_out(self) -> None:
+        msg = self.codec.mav.heartbeat_encode(
+            M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
+        )
+        self._send(msg)
+        self._flush_free()
+
+    # ------------------------------------------------------------------ output
     def _send(self, msg: Any) -> None:
-        """Queue a message; the queue goes out at the next step, before the lockstep answer.
-
-        Sending straight from a reply to the autopilot (a mission item, say) would let the wall
-        clock decide which sim step the autopilot handles it in: the same run would not repeat.
-        """
+        """Queue a message. Lockstep: the queue goes out before the TIMESYNC answer (sending from a
+        reply would let the wall clock pick the sim step that handles it); free-running: at once."""
         self._outbox.append(msg)
 
+    def _flush(self) -> None:
+        if self.link is not None:
+            for out in self._outbox:
+                self.link.send(out)
+        self._outbox.clear()
+
+    def _flush_free(self) -> None:
+        if not self.lockstep:
+            self._flush()
+
     def _event(self, t_s: float, phase: str, action: str, track: int | None, detail: str = "", **extra: Any) -> None:
-        self.events.append(
-            {"t_s": round(t_s, 3), "phase": phase, "action": action, "track": track, "detail": detail, **extra}
-        )
+        e = {"t_s": round(t_s, 3), "phase": phase, "action": action, "track": track, "detail": detail, **extra}
+        self.events.append(e)
         _log.info("t=%.1f %s %s %s", t_s, phase, action, detail)
 
-    def _on_message(self, msg: Any, link: UdpLink) -> None:
-        t = msg.get_type()
+    def _publish(self, kind: str, t_s: float, data: dict[str, Any]) -> None:
+        if self.mqtt is not None:
+            self.mqtt.event(kind, t_s, data)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        self._send(self.codec.mav.statustext_encode(severity, text.encode()[:50]))
+
+    # ------------------------------------------------------------------ input
+    def _on_message(self, msg: Any, link: Link) -> None:
         if msg.get_srcSystem() != 1:
+            self.stats["other_system"] += 1
             return
+        t = msg.get_type()
         if t == "ADSB_VEHICLE":
-            self.tracks.add(msg, self.own.t_s if math.isfinite(self.own.t_s) else 0.0)
-        elif t == "TIMESYNC" and msg.tc1 == 0 and msg.get_srcComponent() == 1:
-            self.step(msg.ts1 / 1e9)
-            for out in self._outbox:
-                link.send(out)
-            self._outbox.clear()
-            link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # lockstep: step handled
-        elif t == "MISSION_REQUEST_INT":
-            self._send_item(msg.seq)
-        elif t == "MISSION_ACK":
-            self._mission_acked(msg)
+            self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0)
+            self._want_step()
+        elif t == "GLOBAL_POSITION_INT":
+            self.own.update(msg)
+            if self.clock.observe(msg.time_boot_ms / 1000.0):
+                self._rebooted()
+            self._want_step()
+        elif t == "HEARTBEAT":
+            if msg.autopilot != M.MAV_AUTOPILOT_INVALID:
+                self._autopilot_heartbeat(msg)
+        elif t == "TIMESYNC":
+            if self.lockstep and msg.tc1 == 0 and msg.get_srcComponent() == 1:
+                self.step(msg.ts1 / 1e9)
+                self._flush()
+                link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
+        elif t.startswith("MISSION_") and t != "MISSION_CURRENT":
+            replies, done = self.missions.handle(msg, self._timer())
+            for r in replies:
+                self._send(r)
+            self._mission_done(done)
+            self._flush_free()
         elif t == "COMMAND_ACK":
-            self.stats[f"ack_{msg.result}"] += 1
-            if msg.result != M.MAV_RESULT_ACCEPTED:
-                self._event(
-                    self.own.t_s, self.engine.phase.value, f"command {msg.command} rejected ({msg.result})", None
-                )
+            if msg.target_component in (0, COMPONENT):
+                self._outcome(self.confirm.on_ack(int(msg.command), int(msg.result), self._timer()))
+                self._flush_free()
         else:
             self.own.update(msg)
+
+    def _now(self) -> float:
+        return self.clock.t_s if self.clock.valid else 0.0
+
+    def _timer(self) -> float:
+        """The clock of command and mission time-outs: sim time in lockstep (a run repeats exactly),
+        else monotonic time — a round trip takes wall time whatever the autopilot's speed-up."""
+        return self._now() if self.lockstep else time.monotonic()
+
+    def _autopilot_heartbeat(self, msg: Any) -> None:
+        outage = self.watch.heard(time.monotonic())
+        if self.handler is None:
+            self.handler = handler_for(
+                msg, self.codec.mav, self.frame, self.islands.configurations[self.configuration].decel_m_s2
+            )
+            self.authority = Authority(self.handler)
+            _log.info("autopilot: %s (MAV_TYPE %d)", self.handler.name, msg.type)
+            self._event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
+        if outage is not None:
+            self._link_restored(outage)
+        self.own.update(msg)
+        if self.authority is not None and self._acquired:
+            handover = self.authority.observe(int(msg.custom_mode), self.own.armed and not self.own.landed)
+            if handover is not None:
+                self._handover(handover.commanding, handover.reason)
+
+    def _want_step(self) -> None:
+        """Free-running: new input; the step runs once the link has handed over its whole burst."""
+        self._step_pending = not self.lockstep
+
+    def _burst(self) -> None:
+        if not self._step_pending:
+            return
+        self._step_pending = False
+        if self.clock.valid:
+            self.step(self.clock.t_s)
+        self._flush()
+
+    # ------------------------------------------------------------------ link events
+    def _link_lost(self) -> None:
+        self.stats["link_lost"] += 1
+        _log.warning("link lost: no autopilot heartbeat for %.0f s", self.watch.timeout_s)
+        self._event(self._now(), self.engine.phase.value, "link lost", None, "no autopilot heartbeat for 3 s")
+        self._publish("link", self._now(), {"event": "lost", "outage_s": None})
+
+    def _link_restored(self, outage_s: float) -> None:
+        self.stats["link_restored"] += 1
+        _log.warning("link restored after %.1f s", outage_s)
+        self._event(self._now(), self.engine.phase.value, "link restored", None, f"after {outage_s:.1f} s")
+        self._publish("link", self._now(), {"event": "restored", "outage_s": round(outage_s, 1)})
+        self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: link restored after {outage_s:.0f} s")
+        if not self.missions.items and self._acquired and self.departure is None:
+            for r in self.missions.download(self._timer()):
+                self._send(r)
+        self._flush_free()
+
+    def _rebooted(self) -> None:
+        """The autopilot's clock went back: it rebooted. The engine starts again on the new clock."""
+        self.stats["autopilot_reboots"] += 1
+        self.engine = AirborneEngine(self.islands, self.configuration)
+        self.confirm.cancel()
+        self._acquired = False
+        self._event(self._now(), "clear", "autopilot rebooted", None, "engine restarted on the new clock")
+        self._publish("link", self._now(), {"event": "reboot", "outage_s": None})
+
+    def _handover(self, commanding: bool, reason: str) -> None:
+        now = self._now()
+        if not commanding:
+            self.confirm.cancel()
+        self._event(
+            now, self.engine.phase.value, "UAM-CAS commanding" if commanding else "pilot has control", None, reason
+        )
+        self._statustext(M.MAV_SEVERITY_WARNING if commanding else M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {reason}")
+        self._publish("authority", now, {"commanding": commanding, "reason": reason})
 
     # ------------------------------------------------------------------ one CAS step
     def step(self, now_s: float) -> None:
         self.stats["steps"] += 1
+        if self.lockstep and now_s - self._last_heartbeat_s >= 1.0:
+            self._last_heartbeat_s = now_s
+            self._heartbeat_out()
+        resend, failure = self.confirm.poll(self._timer())
+        for r in resend:
+            self._send(r)
+        self._outcome(failure)
+        replies, note = self.missions.poll(self._timer())
+        for r in replies:
+            self._send(r)
+        if note:
+            self._event(now_s, self.engine.phase.value, "mission transfer failed", None, note)
+            self._statustext(M.MAV_SEVERITY_ERROR, f"UAM-CAS: {note}")
         batch = self.tracks.take()
+        if not self._acquired and not self._acquire(now_s):
+            return
         self._update_resume_course()
         if self.departure is not None and not self.departure.done:
             decision = self.departure.step(now_s, batch)
@@ -149,6 +352,28 @@ class Daemon:
         for m in result.manoeuvres:
             self._fly(m, now_s)
         self._divert_landing(now_s)
+        self._periodic(now_s, result)
+
+    def _acquire(self, now_s: float) -> bool:
+        """Judge the first full own state: waiting at V1 for a departure, or already flying."""
+        if self.handler is None or not math.isfinite(self.own.z_m):
+            return False
+        self._acquired = True
+        flying = self.own.armed and self.own.z_m > AIRBORNE_M
+        if flying:
+            self.departure = None
+            self._mission_started = True
+            self._event(
+                now_s,
+                self.engine.phase.value,
+                "re-acquired in flight",
+                None,
+                f"mode {self.handler.mode_name(self.own.mode)}, altitude {self.own.z_m:.0f} m above V1",
+            )
+            self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: started in flight, reading the mission")
+            for r in self.missions.download(self._timer()):
+                self._send(r)
+        return True
 
     def _ground(self, decision: Manoeuvre, now_s: float) -> None:
         extra = (
@@ -158,79 +383,148 @@ class Daemon:
         )
         self._event(now_s, "ground", decision.describe(), decision.track_id, decision.reason, **extra)
         self._statustext(M.MAV_SEVERITY_NOTICE, f"UAM-CAS: {decision.describe()}")
+        self._publish(
+            "departure",
+            now_s,
+            {"decision": decision.describe(), "reason": decision.reason, "route": extra.get("route"),
+             "ground_delay_s": extra.get("ground_delay_s")},
+        )  # fmt: skip
         if isinstance(decision, DepartOnRoute):
-            self._upload_route(decision.route)
+            for r in self.missions.upload(route_mission(self.islands.geography, decision.route), self._timer()):
+                self._send(r)
         elif isinstance(decision, Postpone):
             self._statustext(M.MAV_SEVERITY_WARNING, "UAM-CAS: flight postponed, activity has not cleared")
 
+    def _mission_done(self, done: str | None) -> None:
+        if done == "uploaded" and not self._mission_started and self.handler is not None:
+            self._mission_started = True
+            for c in (
+                self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+                self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
+            ):
+                self._send(c.msg)
+        elif done == "downloaded":
+            self._event(self._now(), self.engine.phase.value, "mission read", None, f"{len(self.missions.items)} items")
+
     def _fly(self, m: Manoeuvre, now_s: float) -> None:
+        label = m.describe()
+        phase = self.engine.phase.value
+        if isinstance(m, Continue):
+            self._event(now_s, phase, label, m.track_id, m.reason, status="executed")
+            return
+        assert self.handler is not None and self.authority is not None
+        if not self.authority.may_command:
+            self.stats["advisory_only"] += 1
+            self._event(now_s, phase, label, m.track_id, self.authority.reason, status="advisory")
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS advises {label}"[:50])
+            self._publish(
+                "manoeuvre", now_s, {"action": label, "executed": False, "detail": "advisory: pilot has control",
+                                     "track": m.track_id, "requested_t_s": now_s},
+            )  # fmt: skip
+            return
         commands = self.handler.commands(m, self.own)
-        for c in commands:
-            self._send(c.msg)
-        if isinstance(m, DivertTo):
-            self._diverting = m
-            self._landing_commanded = False
-        self._event(now_s, self.engine.phase.value, m.describe(), m.track_id, m.reason)
-        self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {m.describe()}"[:50])
+        self.authority.requested(commands)
+        for msg in self.confirm.submit(label, commands, self._timer(), m.track_id, m, now_s):
+            self._send(msg)
+        self._last_setpoint_s = now_s
+
+    def _outcome(self, o: Outcome | None) -> None:
+        if o is None:
+            return
+        phase = self.engine.phase.value
+        status = "executed" if o.executed else "failed"
+        o = dataclasses.replace(o, t_s=self._now())  # reported on the autopilot's clock
+        self._event(o.t_s, phase, o.label, o.track, o.detail, status=status, requested_t_s=round(o.requested_s, 3))
+        self._publish(
+            "manoeuvre", o.t_s, {"action": o.label, "executed": o.executed, "detail": o.detail, "track": o.track,
+                                 "requested_t_s": o.requested_s},
+        )  # fmt: skip
+        if o.executed:
+            assert self.authority is not None
+            self.authority.executed(o.mode)
+            self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {o.label}"[:50])
+            if isinstance(o.item, DivertTo):
+                self._diverting = o.item
+                self._landing_commanded = False
+        else:
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS FAILED {o.label}: pilot take over"[:50])
+            self._publish("alert", o.t_s, {"level": "CRITICAL", "reason": f"{o.label} not executed: {o.detail}",
+                                           "track": o.track})  # fmt: skip
 
     def _divert_landing(self, now_s: float) -> None:
         d = self._diverting
-        if d is None or self._landing_commanded:
+        if d is None or self._landing_commanded or self.handler is None or self.confirm.busy:
             return
         lat, lon, _ = self.frame.to_geodetic(self.own.x_m, self.own.y_m, self.own.z_m)
         if float(geodesic_distance_m(lat, lon, d.lat_deg, d.lon_deg)) < ARRIVED_M:
             self._landing_commanded = True
-            self._send(self.handler.land_here().msg)
-            self._event(now_s, "diverting", f"land at {d.vertiport}", None)
+            commands = self.handler.land_here()
+            assert self.authority is not None
+            self.authority.requested(commands)
+            for msg in self.confirm.submit(f"land at {d.vertiport}", commands, self._timer(), None, None, now_s):
+                self._send(msg)
 
     def _report(self, result: StepResult, now_s: float) -> None:
         for ch in result.phase_changes:
             self._event(
                 ch.t_s, ch.target.value, f"phase {ch.source.value} -> {ch.target.value}", ch.track_id, ch.reason
             )
+            self._publish(
+                "phase", ch.t_s, {"from": ch.source.value, "to": ch.target.value, "reason": ch.reason,
+                                  "track": ch.track_id},
+            )  # fmt: skip
         for a in result.alerts:
             self._statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}"[:50])
-        if result.driving_track is not None and now_s - self._last_collision_report >= 1.0:
-            self._last_collision_report = now_s
-            level = {"tactical": M.MAV_COLLISION_THREAT_LEVEL_LOW}.get(
-                result.phase.value, M.MAV_COLLISION_THREAT_LEVEL_HIGH
+            self._publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
+        self._collisions(result, now_s)
+
+    def _collisions(self, result: StepResult, now_s: float) -> None:
+        """COLLISION (#247) for each track inside its caution envelope or worse, at 1 Hz per threat."""
+        threats = self.engine.threats()
+        for tid in [t for t in self._last_collision_report if t not in threats]:
+            del self._last_collision_report[tid]
+        for tid, (level, horizontal_m, vertical_m) in threats.items():
+            if now_s - self._last_collision_report.get(tid, -math.inf) < 1.0:
+                continue
+            self._last_collision_report[tid] = now_s
+            threat = M.MAV_COLLISION_THREAT_LEVEL_HIGH if level >= WARNING else M.MAV_COLLISION_THREAT_LEVEL_LOW
+            action = (
+                M.MAV_COLLISION_ACTION_REPORT
+                if not self.confirm.busy and result.phase.value in ("detect", "clear")
+                else M.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY
             )
             self._send(
                 self.codec.mav.collision_encode(
-                    M.MAV_COLLISION_SRC_ADSB, result.driving_track, M.MAV_COLLISION_ACTION_REPORT, level, 0.0, 0.0, 0.0
+                    M.MAV_COLLISION_SRC_ADSB, tid, action, threat, 0.0, vertical_m, horizontal_m
                 )
             )
 
-    def _statustext(self, severity: int, text: str) -> None:
-        self._send(self.codec.mav.statustext_encode(severity, text.encode()[:50]))
-
-    # ------------------------------------------------------------------ the mission
-    def _upload_route(self, route_name: str) -> None:
-        self.mission = route_mission(self.islands.geography, route_name)
-        self._send(self.codec.mav.mission_count_encode(1, 1, len(self.mission), 0))
-
-    def _send_item(self, seq: int) -> None:
-        if not 0 <= seq < len(self.mission):
-            self.stats["bad_item_request"] += 1
-            return
-        self._send(item_message(self.codec.mav, seq, self.mission[seq]))
-
-    def _mission_acked(self, msg: Any) -> None:
-        if msg.type != M.MAV_MISSION_ACCEPTED or self._mission_sent or not self.mission:
-            self.stats[f"mission_ack_{msg.type}"] += 1
-            return
-        self._mission_sent = True
-        for c in (
-            self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-            self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
-        ):
-            self._send(c.msg)
+    def _periodic(self, now_s: float, result: StepResult) -> None:
+        assert self.handler is not None
+        if now_s - self._last_setpoint_s >= SETPOINT_PERIOD_S and self.authority and self.authority.may_command:
+            for msg in self.handler.periodic(self.own):
+                self._send(msg)
+            self._last_setpoint_s = now_s
+        if self.mqtt is not None and now_s - self._last_state_s >= 1.0:
+            self._last_state_s = now_s
+            o = self.own
+            lat, lon, alt = (float(v) for v in self.frame.to_geodetic(o.x_m, o.y_m, o.z_m))
+            self._publish(
+                "state", now_s, {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "ve_m_s": o.ve, "vn_m_s": o.vn,
+                                 "vu_m_s": o.vu, "mode": self.handler.mode_name(o.mode), "armed": o.armed,
+                                 "landed": o.landed, "phase": result.phase.value, "mission_seq": o.mission_seq},
+            )  # fmt: skip
+            self._publish(
+                "tracks", now_s, {"live": result.live_tracks, "driving": result.driving_track,
+                                  "threats": {str(k): v[0] for k, v in self.engine.threats().items()}},
+            )  # fmt: skip
 
     def _update_resume_course(self) -> None:
         """Course to the active mission waypoint: what the engine judges clear of conflict against."""
-        if not self.mission or not math.isfinite(self.own.x_m):
+        mission = self.missions.items
+        if not mission or not math.isfinite(self.own.x_m):
             return
-        seq = min(max(self.own.mission_seq, 1), len(self.mission) - 1)
-        _, lat, lon, _ = self.mission[seq]
+        seq = min(max(self.own.mission_seq, 1), len(mission) - 1)
+        _, lat, lon, _ = mission[seq]
         la, lo, _ = self.frame.to_geodetic(self.own.x_m, self.own.y_m, 0.0)
         self.own.resume_course_rad = float(geodesic_bearing_rad(la, lo, lat, lon))

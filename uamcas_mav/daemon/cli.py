@@ -1,10 +1,11 @@
-"""``uamcas daemon``: the CAS companion on a MAVLink link."""
+"""``uamcas daemon``: the CAS companion on a MAVLink link (docs/daemon.md)."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import contextlib
+import json
 import logging
 import signal
 from pathlib import Path
@@ -13,20 +14,37 @@ from uamcas_mav.daemon.app import Daemon
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.mqtt.publisher import parse_mqtt_url
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("daemon", help="run the CAS companion on a MAVLink link", description=__doc__)
-    p.add_argument("--master", default="udpin:0.0.0.0:14541", help="the autopilot link (pymavlink or MAVSDK URL)")
+    p.add_argument(
+        "--master",
+        default="udpin:0.0.0.0:14541",
+        help="the autopilot link, pymavlink or MAVSDK spelling: udpin:0.0.0.0:14541, udpin://0.0.0.0:14541, "
+        "udpout:HOST:PORT, tcp:127.0.0.1:5760, /dev/ttyUSB0,57600, serial:///dev/ttyUSB0:57600",
+    )
     p.add_argument("--config", choices=CONFIGURATION_NAMES, required=True)
+    p.add_argument("--mqtt", default=None, metavar="URL", help="publish events to this broker, mqtt://HOST:PORT")
+    p.add_argument("--vehicle-id", default="sys1", help="this vehicle's name in the MQTT topic tree")
+    p.add_argument(
+        "--log-dir",
+        type=Path,
+        default=None,
+        help="write session.tlog (MAVProxy/MAVExplorer), events.jsonl, stats.json and the MQTT outbox here",
+    )
     p.add_argument(
         "--depart-at",
         type=float,
         default=None,
-        help="scheduled departure (sim s): run the take-off delay check, then upload and start the route",
+        help="scheduled departure on the autopilot's clock (s since boot; sim s for the SITL): run the "
+        "take-off delay check, then upload and start the route",
     )
     p.add_argument("--routes", default="route1,route2", help="preferred and alternate route")
-    p.add_argument("--events", type=Path, default=None, help="write the decision events (JSON lines) here on exit")
+    p.add_argument(
+        "--lockstep", action="store_true", help="step on the built-in SITL's lockstep TIMESYNC (docs/sitl.md)"
+    )
     p.add_argument("--islands", type=Path, default=None)
     p.set_defaults(func=run)
 
@@ -36,14 +54,19 @@ def run(args: argparse.Namespace) -> int:
     routes = tuple(r.strip() for r in args.routes.split(","))
     if len(routes) != 2:
         raise SystemExit("uamcas daemon: --routes takes two routes, preferred and alternate")
+    if args.mqtt:
+        parse_mqtt_url(args.mqtt)  # a bad URL is an error now, not a reconnect loop later
     daemon = Daemon(
         load_islands(args.islands),
         args.config,
         parse_endpoint(args.master),
         departure_s=args.depart_at,
-        routes=routes,
-        event_log=args.events,
-    )  # type: ignore[arg-type]
+        routes=routes,  # type: ignore[arg-type]
+        log_dir=args.log_dir,
+        lockstep=args.lockstep,
+        mqtt_url=args.mqtt,
+        vehicle_id=args.vehicle_id,
+    )
 
     async def main() -> None:
         task = asyncio.create_task(daemon.run(), name="daemon")
@@ -54,7 +77,5 @@ def run(args: argparse.Namespace) -> int:
             await task
 
     asyncio.run(main())
-    logging.getLogger("uamcas.daemon").info(
-        "stopped: %s; track inputs: %s", dict(daemon.stats), dict(daemon.engine.tracks.drops)
-    )
+    logging.getLogger("uamcas.daemon").info("stopped: %s", json.dumps(daemon.counters(), sort_keys=True))
     return 0

@@ -51,9 +51,14 @@ class OwnTracker:
     mission_seq: int = 0
     resume_course_rad: float | None = None
 
+    rejected: int = 0  # own-state messages with coordinates off the globe (counted, not used)
+
     def update(self, msg: Any) -> None:
         t = msg.get_type()
         if t == "GLOBAL_POSITION_INT":
+            if abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000:
+                self.rejected += 1
+                return
             x, y, z = self.frame.to_local(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0)
             self.t_s = msg.time_boot_ms / 1000.0
             self.x_m, self.y_m, self.z_m = float(x), float(y), float(z)
@@ -95,6 +100,9 @@ class TrackCollector:
             self.stats["pressure_altitude"] += 1
         if not msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
             self.stats["no_coords"] += 1
+            return
+        if abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000 or msg.heading > 36000:
+            self.stats["out_of_range"] += 1
             return
         self._rows.append(
             (

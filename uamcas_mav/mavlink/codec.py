@@ -19,6 +19,8 @@ class Codec:
         self._tx = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
         self._rx = mavlink.MAVLink(None)
         self._rx.robust_parsing = True
+        self._stream = mavlink.MAVLink(None)
+        self._stream.robust_parsing = True
         self.errors: Counter[str] = Counter()
 
     @property
@@ -58,4 +60,19 @@ class Codec:
                 good.append(m)
         if rx.buf_len() > 0:
             self.errors["truncated"] += 1
+        return good
+
+    def decode_stream(self, chunk: bytes) -> list[MAVLinkMessage]:
+        """A byte stream (TCP, serial): frames may span reads, so here the framing state is kept."""
+        try:
+            msgs = self._stream.parse_buffer(chunk) or []
+        except Exception:
+            self.errors["malformed"] += 1
+            return []
+        good = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.errors["bad_data"] += 1
+            else:
+                good.append(m)
         return good

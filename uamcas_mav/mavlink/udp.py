@@ -8,7 +8,9 @@ address from an ephemeral port and accepts replies only from there.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import socket
 from collections import Counter
 from collections.abc import Callable
 
@@ -16,22 +18,20 @@ from uamcas_mav.mavlink.codec import Codec, MAVLinkMessage
 from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
 
 Handler = Callable[[MAVLinkMessage, "UdpLink"], None]
+Tap = Callable[[bytes], None]  # sees every frame sent and every good frame received (the .tlog)
 _log = logging.getLogger(__name__)
-
-
-class _Protocol(asyncio.DatagramProtocol):
-    def __init__(self, link: UdpLink) -> None:
-        self._link = link
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self._link._received(data, addr)
-
-    def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable: peer not up yet
-        self._link.stats["send_errors"] += 1
+RCVBUF_BYTES = 8 << 20  # asked for; Linux caps it at net.core.rmem_max
+MAX_BURST = 2000  # datagrams handled per wake-up before the loop gets a turn
 
 
 class UdpLink:
-    """``async with UdpLink(endpoint, codec, handler, name) as link: link.send(msg)``."""
+    """``async with UdpLink(endpoint, codec, handler, name) as link: link.send(msg)``.
+
+    Reads are drained: every datagram waiting on the socket is handled in one go, then
+    ``on_burst`` runs once — so a consumer that steps per burst (the daemon) does one step for a
+    flood of 10,000 track updates, not 10,000 (asyncio's datagram transport hands over one
+    datagram per loop iteration).
+    """
 
     def __init__(self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str) -> None:
         if endpoint.kind not in ("udpin", "udpout"):
@@ -40,43 +40,85 @@ class UdpLink:
         self.codec = codec
         self.name = name
         self._handler = handler
-        self._transport: asyncio.DatagramTransport | None = None
+        self._sock: socket.socket | None = None
         self.peer: tuple[str, int] | None = (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None
         self.stats: Counter[str] = Counter()
         self.systems_seen: set[tuple[int, int]] = set()  # (system, component) heard on this link
+        self.tap: Tap | None = None
+        self.on_burst: Callable[[], None] | None = None
 
     async def __aenter__(self) -> UdpLink:
-        loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setblocking(False)
+        with contextlib.suppress(OSError):  # a burst of 10,000 track updates must not overflow it
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        host = "127.0.0.1" if self.endpoint.host == "localhost" else self.endpoint.host
         if self.endpoint.kind == "udpin":
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), local_addr=(self.endpoint.host, self.endpoint.port)
-            )
+            sock.bind((host, self.endpoint.port))
         else:
-            transport, _ = await loop.create_datagram_endpoint(
-                lambda: _Protocol(self), remote_addr=(self.endpoint.host, self.endpoint.port)
-            )
-        self._transport = transport
+            sock.connect((host, self.endpoint.port))
+            self.peer = sock.getpeername()
+        self._sock = sock
+        asyncio.get_running_loop().add_reader(sock.fileno(), self._readable)
         return self
 
     async def __aexit__(self, *exc: object) -> None:
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
+        drops = self.kernel_drops()
+        if drops is not None:
+            self.stats["kernel_drops"] = drops  # kept: the socket's counter goes with it
+        if self._sock is not None:
+            asyncio.get_running_loop().remove_reader(self._sock.fileno())
+            self._sock.close()
+            self._sock = None
+
+    def _readable(self) -> None:
+        sock = self._sock
+        if sock is None:
+            return
+        for _ in range(MAX_BURST):
+            try:
+                data, addr = sock.recvfrom(65536)
+            except BlockingIOError:
+                break
+            except OSError:  # e.g. ICMP port unreachable on a connected socket: the peer is not up yet
+                self.stats["recv_errors"] += 1
+                break
+            self._received(data, addr)
+        if self.on_burst is not None:
+            self.on_burst()
 
     @property
     def local_port(self) -> int:
-        assert self._transport is not None
-        return int(self._transport.get_extra_info("sockname")[1])
+        assert self._sock is not None
+        return int(self._sock.getsockname()[1])
+
+    def kernel_drops(self) -> int | None:
+        """Datagrams the kernel dropped on this socket (receive buffer full), from /proc/net/udp."""
+        if self._sock is None:
+            return None
+        port = f":{self.local_port:04X}"
+        with contextlib.suppress(OSError):
+            for line in open("/proc/net/udp").read().splitlines()[1:]:  # noqa: SIM115
+                f = line.split()
+                if f[1].endswith(port):
+                    return int(f[-1])
+        return None
 
     def send_bytes(self, data: bytes) -> None:
-        if self._transport is None or self.peer is None:
+        if self._sock is None or self.peer is None:
             self.stats["no_peer"] += 1
             return
-        if self.endpoint.kind == "udpout":
-            self._transport.sendto(data)  # connected socket
-        else:
-            self._transport.sendto(data, self.peer)
+        try:
+            if self.endpoint.kind == "udpout":
+                self._sock.send(data)  # connected socket
+            else:
+                self._sock.sendto(data, self.peer)
+        except OSError:  # buffer full, or the peer's port closed (ICMP): count, never raise
+            self.stats["send_errors"] += 1
+            return
         self.stats["tx"] += 1
+        if self.tap is not None:
+            self.tap(data)
 
     def send(self, msg: MAVLinkMessage) -> None:
         self.send_bytes(self.codec.encode(msg))
@@ -90,6 +132,8 @@ class UdpLink:
         self.stats["rx_datagrams"] += 1
         for msg in self.codec.decode(data):
             self.stats["rx"] += 1
+            if self.tap is not None:
+                self.tap(bytes(msg.get_msgbuf()))
             self.systems_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
             try:
                 self._handler(msg, self)

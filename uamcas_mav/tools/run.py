@@ -58,13 +58,14 @@ def fly(
     workdir: Path | None = None,
     speedup: float = 0.0,
     gcs: str | None = None,
+    mqtt: str | None = None,
 ) -> dict[str, Any]:
     """Fly and measure. ``speedup`` 0: as fast as the lockstep allows; N: no faster than N x real time
     (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``)."""
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix="uamcas-run-"))
     work.mkdir(parents=True, exist_ok=True)
-    truth, events = work / "truth.jsonl", work / "events.jsonl"
+    truth, events = work / "truth.jsonl", work / "daemon" / "events.jsonl"
     port = free_udp_port()
     sitl_args = [
         "sitl",
@@ -102,8 +103,10 @@ def fly(
                 str(scenario.departure_s),
                 "--routes",
                 _routes(scenario),
-                "--events",
-                str(events),
+                "--log-dir",
+                str(events.parent),
+                "--lockstep",
+                *(["--mqtt", mqtt] if mqtt else []),
             ],
             work / "daemon.log",
         )

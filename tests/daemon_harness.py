@@ -1,0 +1,140 @@
+"""Free-running daemon tests: the SITL and the daemon as separate processes with a UDP proxy between
+them that the test controls — it can cut the link, inject hostile datagrams on the daemon's link
+and see everything the daemon sends. Processes are stopped by their PID; ports are free ones."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import selectors
+import socket
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+
+__all__ = ["free_udp_port"]
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
+
+
+class UdpProxy:
+    """SITL <-> proxy <-> daemon. ``cut`` drops both directions; ``inject`` sends to the daemon from
+    the address it pinned as its peer; ``from_daemon`` holds every message the daemon sent."""
+
+    def __init__(self, daemon_port: int) -> None:
+        self.sitl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sitl_side.bind(("127.0.0.1", 0))
+        self.port = self.sitl_side.getsockname()[1]  # the SITL's --cas points here
+        self.daemon_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.daemon_side.bind(("127.0.0.1", 0))
+        self.daemon_addr = ("127.0.0.1", daemon_port)
+        self.sitl_addr: tuple[str, int] | None = None
+        self.cut = False
+        self.drop_to_sitl: Callable[[Any], bool] | None = None  # drop chosen daemon messages
+        self.from_daemon: list[Any] = []
+        self.to_daemon = 0
+        self._codec = Codec(255, 0)
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        sel = selectors.DefaultSelector()
+        sel.register(self.sitl_side, selectors.EVENT_READ)
+        sel.register(self.daemon_side, selectors.EVENT_READ)
+        while not self._stop.is_set():
+            for key, _ in sel.select(0.1):
+                data, addr = key.fileobj.recvfrom(65536)  # type: ignore[union-attr]
+                if key.fileobj is self.sitl_side:
+                    self.sitl_addr = addr
+                    if not self.cut:
+                        self.daemon_side.sendto(data, self.daemon_addr)
+                        self.to_daemon += 1
+                else:
+                    msgs = self._codec.decode(data)
+                    with self._lock:
+                        self.from_daemon.extend(msgs)
+                    if self.cut or self.sitl_addr is None:
+                        continue
+                    if self.drop_to_sitl is not None and any(self.drop_to_sitl(m) for m in msgs):
+                        continue
+                    self.sitl_side.sendto(data, self.sitl_addr)
+
+    def inject(self, data: bytes) -> None:
+        self.daemon_side.sendto(data, self.daemon_addr)
+
+    def sent(self, type_: str) -> list[Any]:
+        with self._lock:
+            return [m for m in self.from_daemon if m.get_type() == type_]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.sitl_side.close()
+        self.daemon_side.close()
+
+
+def wait_for(predicate: Callable[[], Any], timeout_s: float, what: str) -> Any:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@contextlib.contextmanager
+def process(args: list[str], log: Path) -> Iterator[subprocess.Popen]:
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("w") as fh:
+        proc = start_uamcas(args, fh)
+    try:
+        yield proc
+    finally:
+        stop(proc)
+
+
+def daemon_args(port: int, config: str, log_dir: Path, *extra: str) -> list[str]:
+    return ["daemon", "--master", f"udpin:127.0.0.1:{port}", "--config", config, "--log-dir", str(log_dir), *extra]
+
+
+def sitl_args(cas_port: int, config: str, speedup: float, *extra: str, scenario: Path = SCENARIO_5) -> list[str]:
+    return [
+        "sitl", "--scenario", str(scenario), "--config", config, "--cas", f"udpout:127.0.0.1:{cas_port}",
+        "--no-link", "gcs", "--no-link", "api", "--speedup", str(speedup), "--duration", "3000", *extra,
+    ]  # fmt: skip
+
+
+def events(log_dir: Path) -> list[dict[str, Any]]:
+    f = log_dir / "events.jsonl"
+    return [json.loads(line) for line in f.read_text().splitlines()] if f.exists() else []
+
+
+def stats(log_dir: Path) -> dict[str, Any]:
+    return json.loads((log_dir / "stats.json").read_text())
+
+
+def log_has(log: Path, text: str) -> bool:
+    return log.exists() and text in log.read_text()
+
+
+def statustexts(proxy: UdpProxy) -> list[tuple[int, str]]:
+    return [(m.severity, m.text) for m in proxy.sent("STATUSTEXT")]
+
+
+def commands(proxy: UdpProxy, command: int) -> list[Any]:
+    return [m for m in proxy.sent("COMMAND_LONG") + proxy.sent("COMMAND_INT") if m.command == command]
+
+
+M = mavlink

@@ -1,0 +1,185 @@
+"""The daemon free-running against the SITL in accelerated real time (no lockstep: as against a real
+ArduPilot), through a proxy the test controls: link cut and restored, hostile frames, a GUIDED
+mode the autopilot refuses, a pilot taking over, a daemon restart mid-flight; and the .tlog."""
+
+from __future__ import annotations
+
+import os
+import random
+import time
+
+from pymavlink import mavutil
+
+from tests.daemon_harness import (
+    M,
+    UdpProxy,
+    commands,
+    daemon_args,
+    events,
+    free_udp_port,
+    log_has,
+    process,
+    sitl_args,
+    stats,
+    statustexts,
+    wait_for,
+)
+from uamcas_mav.mavlink.codec import Codec
+
+SPEEDUP = 40.0
+CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, lands at V2
+
+
+def executed(log_dir) -> list[str]:
+    return [e["action"] for e in events(log_dir) if e.get("status") == "executed"]
+
+
+def fly(tmp_path, *, sitl_extra=(), daemon_extra=("--depart-at", "0"), during=None, until_landed=True):
+    """One free-running flight; ``during(proxy, sitl, logs)`` runs while it flies."""
+    dport = free_udp_port()
+    proxy = UdpProxy(dport)
+    logs = tmp_path / "daemon"
+    try:
+        with process(daemon_args(dport, CONFIG, logs, *daemon_extra), tmp_path / "daemon.log") as daemon:
+            wait_for(lambda: log_has(tmp_path / "daemon.log", "listening on"), 30, "the daemon's socket")
+            extra = ("--until-landed",) if until_landed else ()
+            with process(sitl_args(proxy.port, CONFIG, SPEEDUP, *extra, *sitl_extra), tmp_path / "sitl.log") as sitl:
+                if during is not None:
+                    during(proxy, sitl, logs)
+                sitl.wait(timeout=120)
+            assert daemon.poll() is None, "the daemon died"
+    finally:
+        proxy.close()
+    return proxy, logs
+
+
+def test_link_cut_restored_and_tlog(tmp_path) -> None:
+    def cut(proxy, sitl, logs):
+        wait_for(lambda: proxy.sent("MISSION_ITEM_INT"), 30, "the mission upload")
+        wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
+        proxy.cut = True
+        wait_for(lambda: log_has(tmp_path / "daemon.log", "link lost"), 10, "link loss detection")
+        proxy.cut = False
+        wait_for(lambda: log_has(tmp_path / "daemon.log", "link restored"), 10, "link recovery")
+
+    proxy, logs = fly(tmp_path, during=cut)
+    ev = [e["action"] for e in events(logs)]
+    assert "link lost" in ev and "link restored" in ev
+    assert ev.index("link lost") < ev.index("link restored")
+    done = executed(logs)
+    assert done[0].startswith("TurnTo") and done[-1] == "ResumeRoute", done
+    assert stats(logs)["link_losses"] == 1
+    # The daemon's own heartbeat: component 196, an onboard controller, about 1 Hz of wall time.
+    hb = proxy.sent("HEARTBEAT")
+    assert hb and all(m.get_srcComponent() == 196 and m.type == M.MAV_TYPE_ONBOARD_CONTROLLER for m in hb)
+    # The .tlog opens with pymavlink's reader (what MAVProxy and MAVExplorer use) and holds both sides.
+    log = mavutil.mavlink_connection(str(logs / "session.tlog"))
+    seen: dict[tuple[int, str], int] = {}
+    stamps = []
+    while (m := log.recv_match()) is not None:
+        key = (m.get_srcComponent(), m.get_type())
+        seen[key] = seen.get(key, 0) + 1
+        stamps.append(m._timestamp)
+    assert seen[(1, "GLOBAL_POSITION_INT")] > 100 and seen[(1, "HEARTBEAT")] > 5
+    assert seen[(196, "HEARTBEAT")] > 3 and seen[(196, "COLLISION")] >= 1 and seen[(196, "COMMAND_LONG")] >= 3
+    assert seen[(156, "ADSB_VEHICLE")] > 10
+    assert stamps == sorted(stamps) and abs(stamps[-1] - os.path.getmtime(logs / "session.tlog")) < 60
+
+
+def hostile(proxy: UdpProxy) -> dict[str, int]:
+    """Random bytes, broken CRCs, truncated frames, off-globe positions, 10,000 tracks, a flapping id."""
+    rng = random.Random(7)
+    sensor = Codec(1, 156)
+    mav = sensor.mav
+    sent = {"random": 0, "bad_crc": 0, "truncated": 0, "off_globe": 0, "flood": 0, "flap": 0}
+    for _ in range(200):
+        proxy.inject(bytes(rng.randrange(256) for _ in range(rng.randrange(1, 300))))
+        sent["random"] += 1
+
+    def adsb(icao: int, lat: float, lon: float, callsign: bytes = b"DRN00001") -> bytes:
+        return sensor.encode(
+            mav.adsb_vehicle_encode(
+                icao, round(lat * 1e7), round(lon * 1e7), M.ADSB_ALTITUDE_TYPE_GEOMETRIC, 750_000, 9000, 1500, 0,
+                callsign, M.ADSB_EMITTER_TYPE_UAV, 0,
+                M.ADSB_FLAGS_VALID_COORDS | M.ADSB_FLAGS_VALID_ALTITUDE | M.ADSB_FLAGS_VALID_HEADING
+                | M.ADSB_FLAGS_VALID_VELOCITY, 0,
+            )
+        )  # fmt: skip
+
+    for i in range(100):
+        frame = bytearray(adsb(900_000 + i, 48.0, 11.0))
+        frame[-1] ^= 0xFF  # CRC broken
+        proxy.inject(bytes(frame))
+        proxy.inject(bytes(frame[: len(frame) // 2]))
+        sent["bad_crc"] += 1
+        sent["truncated"] += 1
+    for i in range(50):  # a valid frame with a latitude of 200 deg
+        proxy.inject(sensor.encode(mav.adsb_vehicle_encode(
+            910_000 + i, 2_000_000_000, 0, 0, 0, 0, 0, 0, b"DRN", 14, 0, M.ADSB_FLAGS_VALID_COORDS, 0)))  # fmt: skip
+        sent["off_globe"] += 1
+    for i in range(10_000):  # unique ids, far to the north-east of the route: live tracks, no threat
+        proxy.inject(adsb(1_000_000 + i, 48.6 + (i % 100) * 0.001, 12.0 + (i // 100) * 0.001))
+        sent["flood"] += 1
+        if i % 500 == 499:
+            time.sleep(0.02)  # 10,000 tracks in about half a second
+    for k in range(40):  # one id jumping 20 km back and forth, and between drone and bird
+        proxy.inject(adsb(777_777, 48.6 if k % 2 else 48.8, 12.2, b"DRN77777" if k % 3 else b"BRD77777"))
+        sent["flap"] += 1
+        time.sleep(0.01)
+    return sent
+
+
+def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
+    sent: dict[str, int] = {}
+
+    def attack(proxy, sitl, logs):
+        wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
+        sent.update(hostile(proxy))
+
+    _, logs = fly(tmp_path, during=attack)
+    s = stats(logs)
+    done = executed(logs)
+    assert done[0].startswith("TurnTo") and done[-1] == "ResumeRoute", done
+    assert s["codec"].get("bad_data", 0) + s["codec"].get("truncated", 0) + s["codec"].get("malformed", 0) >= 200
+    assert s["adsb"]["out_of_range"] == sent["off_globe"]
+    drops = s["track_inputs"]
+    # Every datagram is accounted for: handled by the daemon, or counted as dropped by the kernel.
+    assert s["link"]["rx_datagrams"] + s["link"]["kernel_drops"] >= sum(sent.values()), (s["link"], sent)
+    assert s["link"]["kernel_drops"] == 0, s["link"]
+    assert drops["expired"] >= 10_000  # the flood's tracks were live, then aged out
+    assert s["daemon"].get("handler_errors", 0) == 0 and s["link"].get("handler_errors", 0) == 0
+    assert s["link_losses"] == 0  # 10,000 datagrams in a burst did not starve the heartbeats
+
+
+def test_guided_refused_is_retried_then_escalated(tmp_path) -> None:
+    proxy, logs = fly(tmp_path, sitl_extra=("--deny-mode", "GUIDED"))
+    ev = events(logs)
+    failed = [e for e in ev if e.get("status") == "failed"]
+    assert failed and failed[0]["action"].startswith("TurnTo")
+    assert "DENIED after 3 attempts" in failed[0]["detail"]
+    assert not [e for e in ev if e.get("status") == "executed" and e["action"].startswith("TurnTo")]
+    modes = [m.confirmation for m in commands(proxy, M.MAV_CMD_DO_SET_MODE) if int(m.param2) == 15]
+    assert modes[-3:] == [0, 1, 2], modes  # the failing manoeuvre's three attempts, numbered
+    assert any(sev == M.MAV_SEVERITY_CRITICAL and "FAILED" in text for sev, text in statustexts(proxy))
+    assert stats(logs)["commands"]["escalated"] >= 1
+
+
+def test_pilot_mode_change_stops_commanding(tmp_path) -> None:
+    gcs = Codec(255, 190)
+
+    def take_over(proxy, sitl, logs):
+        wait_for(lambda: commands(proxy, M.MAV_CMD_DO_REPOSITION), 60, "the avoidance")
+        time.sleep(0.5)
+        # The pilot switches to LOITER (ArduPlane/QuadPlane 12 ... the SITL flies Plane modes for VTOLs: QLOITER 19)
+        loiter = gcs.mav.command_long_encode(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 19, 0, 0, 0, 0, 0)
+        proxy.sitl_side.sendto(gcs.encode(loiter), proxy.sitl_addr)
+        wait_for(lambda: log_has(tmp_path / "daemon.log", "UAM-CAS stops commanding"), 20, "the hand-over")
+
+    proxy, logs = fly(tmp_path, during=take_over, until_landed=False, daemon_extra=("--depart-at", "0"))
+    ev = events(logs)
+    hand = next(e for e in ev if e["action"] == "pilot has control")
+    assert "QLOITER" in hand["detail"]
+    after = [m for m in proxy.sent("COMMAND_LONG") + proxy.sent("COMMAND_INT")]
+    assert after  # the daemon had commanded before
+    later_cmds = [e for e in ev if e["t_s"] > hand["t_s"] and e.get("status") == "executed"]
+    assert later_cmds == [], later_cmds

@@ -1,0 +1,119 @@
+"""PX4: external setpoints only in OFFBOARD (main mode 6), streamed at >= 2 Hz or PX4 leaves it.
+
+PX4's custom_mode packs main mode into bits 16-23 and sub mode into bits 24-31 (pymavlink's
+``px4_map`` and constants); DO_SET_MODE takes them as param2 / param3. The mission is AUTO
+(main 4) / MISSION (sub 4), landing AUTO / LAND (sub 6). PX4's own traffic avoidance does nothing
+in OFFBOARD, so while the daemon flies an avoidance it is the only one avoiding. Each manoeuvre
+becomes a position setpoint that ``periodic`` keeps streaming; the first one goes out *before*
+the mode switch, as PX4 requires.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.core.outputs import (
+    Continue,
+    DescendAndHover,
+    DivertTo,
+    Hover,
+    Manoeuvre,
+    ParallelOffset,
+    ResumeRoute,
+    TurnTo,
+)
+from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.daemon.stacks.ardupilot import offset_target
+from uamcas_mav.daemon.stacks.base import TURN_LEG_M, Command, command_long, stopping_point
+from uamcas_mav.geo.frame import Frame, geodesic_point
+
+M = mavlink
+POSITION_ONLY = 0b0000_1101_1111_1000  # ignore velocity, acceleration, yaw rate: position + yaw
+
+
+def px4_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+OFFBOARD = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD)
+MISSION = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION)
+LAND = px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_AUTO, mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND)
+
+
+class Px4Handler:
+    name = "PX4"
+    guided = OFFBOARD
+    auto = MISSION
+
+    def __init__(self, mav: Any, frame: Frame, decel_m_s2: float = 2.0, target: tuple[int, int] = (1, 1)) -> None:
+        self.mav = mav
+        self.decel_m_s2 = decel_m_s2
+        self.frame = frame
+        self.target = target
+        self._setpoint: tuple[float, float, float, float] | None = None  # lat, lon, alt AMSL, yaw
+
+    def mode_name(self, mode: int) -> str:
+        main, sub = (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
+        for name, (_, m, s) in mavutil.px4_map.items():
+            if (m, s) == (main, sub):
+                return name
+        return f"PX4({main},{sub})"
+
+    def is_landing(self, mode: int) -> bool:
+        return mode == LAND
+
+    def is_own_avoidance(self, mode: int) -> bool:
+        return False  # PX4 has no avoidance mode of its own that takes the vehicle from the daemon
+
+    def command_long(self, cmd: int, *p: float) -> Command:
+        return command_long(self.mav, self.target, cmd, *p)
+
+    def _mode(self, mode: int) -> Command:
+        main, sub = (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
+        return command_long(
+            self.mav, self.target, M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, mode=mode
+        )
+
+    def _target_msg(self) -> Any:
+        assert self._setpoint is not None
+        lat, lon, alt, yaw = self._setpoint
+        return self.mav.set_position_target_global_int_encode(
+            0, *self.target, M.MAV_FRAME_GLOBAL_INT, POSITION_ONLY,
+            round(lat * 1e7), round(lon * 1e7), alt, 0, 0, 0, 0, 0, 0, yaw, 0,
+        )  # fmt: skip
+
+    def _goto(self, lat: float, lon: float, alt: float, yaw: float) -> list[Command]:
+        self._setpoint = (lat, lon, alt, yaw)
+        first = Command(self._target_msg(), -1)  # a setpoint has no ACK: confirmed by the mode switch
+        return [first, self._mode(OFFBOARD)]
+
+    def commands(self, m: Manoeuvre, own: OwnTracker) -> list[Command]:
+        lat, lon, alt = (float(v) for v in self.frame.to_geodetic(own.x_m, own.y_m, own.z_m))
+        yaw = own.heading_rad
+        if isinstance(m, Continue):
+            return []
+        if isinstance(m, Hover):
+            return self._goto(*stopping_point(lat, lon, own, self.decel_m_s2), alt, yaw)
+        if isinstance(m, DescendAndHover):
+            return self._goto(*stopping_point(lat, lon, own, self.decel_m_s2), m.alt_amsl_m, yaw)
+        if isinstance(m, TurnTo):
+            return self._goto(*geodesic_point(lat, lon, m.course_rad, TURN_LEG_M), alt, m.course_rad)
+        if isinstance(m, ParallelOffset):
+            return self._goto(*offset_target(lat, lon, own, m), alt, yaw)
+        if isinstance(m, DivertTo):
+            return self._goto(m.lat_deg, m.lon_deg, alt, yaw)
+        if isinstance(m, ResumeRoute):
+            self._setpoint = None
+            return [self.command_long(M.MAV_CMD_DO_SET_MISSION_CURRENT, own.mission_seq), self._mode(MISSION)]
+        raise TypeError(f"not an airborne manoeuvre: {m!r}")
+
+    def land_here(self) -> list[Command]:
+        self._setpoint = None
+        return [self._mode(LAND)]
+
+    def periodic(self, own: OwnTracker) -> list[Any]:
+        """The setpoint stream OFFBOARD needs (call at >= 2 Hz while a manoeuvre is flown)."""
+        return [self._target_msg()] if self._setpoint is not None else []
