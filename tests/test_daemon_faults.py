@@ -24,7 +24,9 @@ from tests.daemon_harness import (
     statustexts,
     wait_for,
 )
+from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.route_mission import route_mission
 
 SPEEDUP = 40.0
 CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, lands at V2
@@ -50,6 +52,7 @@ def fly(tmp_path, *, sitl_extra=(), daemon_extra=("--depart-at", "0"), during=No
             assert daemon.poll() is None, "the daemon died"
     finally:
         proxy.close()
+    assert stats(logs)["link"].get("handler_errors", 0) == 0  # no message made the daemon raise
     return proxy, logs
 
 
@@ -147,7 +150,7 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
     assert s["link"]["rx_datagrams"] + s["link"]["kernel_drops"] >= sum(sent.values()), (s["link"], sent)
     assert s["link"]["kernel_drops"] == 0, s["link"]
     assert drops["expired"] >= 10_000  # the flood's tracks were live, then aged out
-    assert s["daemon"].get("handler_errors", 0) == 0 and s["link"].get("handler_errors", 0) == 0
+    assert s["link"].get("handler_errors", 0) == 0
     assert s["link_losses"] == 0  # 10,000 datagrams in a burst did not starve the heartbeats
 
 
@@ -183,3 +186,32 @@ def test_pilot_mode_change_stops_commanding(tmp_path) -> None:
     assert after  # the daemon had commanded before
     later_cmds = [e for e in ev if e["t_s"] > hand["t_s"] and e.get("status") == "executed"]
     assert later_cmds == [], later_cmds
+
+
+def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
+    dport = free_udp_port()
+    proxy = UdpProxy(dport)
+    first, second = tmp_path / "first", tmp_path / "second"
+    try:
+        with process(sitl_args(proxy.port, CONFIG, SPEEDUP, "--until-landed"), tmp_path / "sitl.log") as sitl:
+            with process(daemon_args(dport, CONFIG, first, "--depart-at", "0"), tmp_path / "first.log") as a:
+                wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
+                time.sleep(2.0)  # about 80 s into the flight
+                os.kill(a.pid, 9)  # a crash, not a clean stop
+                a.wait()
+            with process(daemon_args(dport, CONFIG, second), tmp_path / "second.log") as b:
+                sitl.wait(timeout=120)
+                assert b.poll() is None
+    finally:
+        proxy.close()
+    ev = events(second)
+    actions = [e["action"] for e in ev]
+    assert "re-acquired in flight" in actions and "mission read" in actions, actions
+    read = next(e for e in ev if e["action"] == "mission read")
+    uploaded = route_mission(load_islands().geography, "route1")
+    assert read["detail"] == f"{len(uploaded)} items"  # the route the first daemon uploaded
+    assert stats(second)["link"].get("handler_errors", 0) == 0
+    done = executed(second)
+    assert done[0].startswith("TurnTo") and done[-1] == "ResumeRoute", done
+    assert "DepartOnRoute" not in " ".join(actions)  # it did not try to start the flight again
+    assert log_has(tmp_path / "sitl.log", "stopped at")

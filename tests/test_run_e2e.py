@@ -48,3 +48,43 @@ def test_the_same_run_repeats_exactly(islands, tmp_path) -> None:
     b = fly(islands, SCENARIO_5, "vectored_thrust", workdir=tmp_path / "b")
     assert a == b
     assert (tmp_path / "a/truth.jsonl").read_text() == (tmp_path / "b/truth.jsonl").read_text()
+
+
+SCENARIO_1 = SCENARIO_5.parent / "01_drone_right_predictable.toml"
+SCENARIO_9 = SCENARIO_5.parent / "09_bird_headon_predictable.toml"
+GROUND_1 = SCENARIO_5.parent.parent / "ground/01_overhead_drone_hold.toml"
+
+
+@pytest.mark.parametrize("config", CONFIGS)
+def test_scenario1_hovers_for_the_drone_from_the_right(islands, tmp_path, config) -> None:
+    r = fly(islands, SCENARIO_1, config, workdir=tmp_path)
+    done = executed(r)
+    assert done[0] == "Hover", done
+    assert not r["collision"]
+    if config == "vectored_thrust":
+        # Measured and documented in the scenario file: it has not stopped when the engine judges it
+        # clear of conflict, and the drone then meets it on the next leg (a diversion follows).
+        assert r["destination"] in ("V2", "V3")
+        return
+    assert done == ["Hover", "ResumeRoute"], done
+    assert r["hover_time_s"] > 10.0 and r["destination"] == "V2"
+    assert r["air_delay_s"] > r["hover_time_s"]  # hovering costs at least its own duration
+
+
+def test_ground_hold_then_departure(islands, tmp_path) -> None:
+    r = fly(islands, GROUND_1, "vectored_thrust", workdir=tmp_path)
+    ground = [e for e in r["events"] if e["phase"] == "ground"]
+    assert ground[0]["action"].startswith("HoldOnGround"), ground
+    assert ground[-1]["action"].startswith("DepartOnRoute route1") and ground[-1]["t_s"] == pytest.approx(360.0, abs=1)
+    assert r["ground_delay_s"] == 300.0 and r["route"] == "route1" and r["destination"] == "V2"
+    assert abs(r["air_delay_s"]) < 2.0 and r["total_delay_s"] == pytest.approx(300.0, abs=2.0)
+
+
+@pytest.mark.parametrize("config", ["tilt_rotor", "vectored_thrust"])
+def test_emergency_diversion_lands_at_the_nearest_vertiport(islands, tmp_path, config) -> None:
+    r = fly(islands, SCENARIO_9, config, workdir=tmp_path)
+    done = executed(r)
+    phases = [e["phase"] for e in r["events"]]
+    assert "emergency" in phases and "diverting" in phases
+    assert "DivertTo V3" in done and done[-1] == "land at V3", done
+    assert r["destination"] == "V3" and not r["collision"]

@@ -69,7 +69,7 @@ class MissionClient:
             self._got = [None] * self._count
             if self._count == 0:
                 self.items, self.state = [], "done"
-                return [self.mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, 0, 0)], "downloaded"
+                return [self.mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, 0)], "downloaded"
             return self._ask(self.mav.mission_request_int_encode(*self.target, 0, 0), now_s), None
         if self.state == "downloading" and t == "MISSION_ITEM_INT":
             seq = int(msg.seq)
@@ -82,7 +82,7 @@ class MissionClient:
                 return self._ask(self.mav.mission_request_int_encode(*self.target, missing, 0), now_s), None
             self.items = [v for v in self._got if v is not None]
             self.state = "done"
-            return [self.mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, 0, 0)], "downloaded"
+            return [self.mav.mission_ack_encode(*self.target, M.MAV_MISSION_ACCEPTED, 0)], "downloaded"
         self.stats[f"unexpected_{t}"] += 1
         return [], None
 

@@ -28,6 +28,7 @@ from uamcas_mav.mqtt.topics import QOS0_KINDS, SCHEMA_VERSION, topic
 _log = logging.getLogger("uamcas.mqtt")
 RECONNECT_S = 1.0
 PUBACK_TIMEOUT_S = 5.0
+KEEPALIVE_S = 2  # the broker publishes the last will after 1.5 x this without a packet
 
 
 class MqttUrlError(UamcasError, ValueError):
@@ -80,7 +81,7 @@ class MqttPublisher:
         while True:
             try:
                 async with aiomqtt.Client(
-                    self.host, self.port, identifier=f"uamcas-{self.vehicle}", will=will, keepalive=5
+                    self.host, self.port, identifier=f"uamcas-{self.vehicle}", will=will, keepalive=KEEPALIVE_S
                 ) as client:
                     self.connected = True
                     self.stats["connects"] += 1

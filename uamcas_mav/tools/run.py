@@ -40,6 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-cas", action="store_true")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, default=None, help="write the result here")
+    p.add_argument("--mqtt", default=None, metavar="URL", help="the daemon publishes its events to this broker")
     p.set_defaults(func=main)
 
 
@@ -247,7 +248,7 @@ def metrics(
 
 def main(args: argparse.Namespace) -> int:
     islands = load_islands()
-    result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed)
+    result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt)
     text = json.dumps(result, indent=2)
     if args.json is not None:
         args.json.write_text(text + "\n")
