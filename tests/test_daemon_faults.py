@@ -149,7 +149,9 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
     # Every datagram is accounted for: handled by the daemon, or counted as dropped by the kernel.
     assert s["link"]["rx_datagrams"] + s["link"]["kernel_drops"] >= sum(sent.values()), (s["link"], sent)
     assert s["link"]["kernel_drops"] == 0, s["link"]
-    assert drops["expired"] >= 10_000  # the flood's tracks were live, then aged out
+    # The flood's tracks were live, then aged out — or, at 40x, arrived more than the 3 s track
+    # age (75 ms of wall time) before the step that read them, and were dropped as stale: counted.
+    assert drops["expired"] + drops["stale"] >= 10_000, drops
     assert s["link"].get("handler_errors", 0) == 0
     assert s["link_losses"] == 0  # 10,000 datagrams in a burst did not starve the heartbeats
 

@@ -112,3 +112,22 @@ def test_flight_events_survive_a_broker_restart(tmp_path) -> None:
     assert any(e["kind"] == "state" for e in got) and any(e["kind"] == "tracks" for e in got)
     log = (tmp_path / "daemon.log").read_text()
     assert "MQTT broker lost" in log and log.count("MQTT connected") >= 2
+
+
+def test_online_then_offline_on_a_clean_stop(tmp_path) -> None:
+    with broker(tmp_path) as b:
+        sub = Subscriber(b.port, "uamcas/v1/+/status")
+        try:
+            args = daemon_args(free_udp_port(), "multicopter", tmp_path / "d", "--mqtt", b.url)
+            with process(args, tmp_path / "daemon.log") as daemon:
+                wait_for(lambda: sub.received, 20, "the online status")
+                os.kill(daemon.pid, signal.SIGTERM)
+                stopped = time.monotonic()
+                daemon.wait(10)
+            wait_for(lambda: len(sub.received) >= 2, 5, "the offline status")
+            took = time.monotonic() - stopped
+        finally:
+            sub.close()
+    states = [json.loads(p)["data"]["state"] for _, p, _ in sub.received]
+    assert states[:2] == ["online", "offline"]
+    assert took < 1.5  # said by the daemon itself, not the last will (which takes 3 s)

@@ -52,6 +52,9 @@ class StepResult(NamedTuple):
         return self.health == "ok" and self.phase is Phase.CLEAR
 
 
+HOVERING = frozenset({"hover", "descend_and_hover"})
+
+
 @dataclass
 class _Encounter:
     """The track that drives the manoeuvre, with its class and direction latched when first planned."""
@@ -84,6 +87,7 @@ class AirborneEngine:
             )
         self._islands = islands
         self._cfg = islands.configurations[configuration]
+        self._hover_speed = islands.configurations.hover_speed_m_s
         self._params = islands.manoeuvres.airborne
         self._direction = islands.manoeuvres.direction
         self._tracking = islands.intruders.tracking
@@ -99,7 +103,7 @@ class AirborneEngine:
         self._recover_since: float | None = None
         self._in_collision: set[int] = set()
         self._recovered_from: int | None = None  # the track the last clear of conflict was about
-        self._threats: dict[int, tuple[int, float, float]] = {}
+        self._threat_src: tuple[np.ndarray, ...] | None = None
         self.collision_events = 0
 
     @property
@@ -111,9 +115,14 @@ class AirborneEngine:
         return self._tracks
 
     def threats(self) -> dict[int, tuple[int, float, float]]:
-        """Tracks inside their caution envelope (closing) or worse at the last step:
-        id -> (level 1 caution / 2 warning / 3 collision, horizontal m, vertical m)."""
-        return self._threats
+        """Tracks inside their caution envelope (closing) or worse at the last step (valid until the
+        next one): id -> (level 1 caution / 2 warning / 3 collision, horizontal m, vertical m)."""
+        if self._threat_src is None:
+            return {}
+        ids, threat, horiz, dz = self._threat_src
+        idx = np.flatnonzero(threat >= CAUTION)
+        levels, h, v = threat[idx].tolist(), horiz[idx].tolist(), np.abs(dz[idx]).tolist()
+        return dict(zip(ids[idx].tolist(), zip(levels, h, v, strict=True), strict=True))
 
     def envelope_for(self, own: OwnState) -> Envelope:
         """Forward-flight envelope, or the vertical-flight one while (nearly) hovering (SPEC Island 2)."""
@@ -128,6 +137,7 @@ class AirborneEngine:
         if now_s < self._last_t:
             raise TimeWentBackwards(f"step at {now_s} s after a step at {self._last_t} s")
         self._last_t = now_s
+        self._threat_src = None
         out = _Out()
         if tracks is not None:
             self._tracks.ingest(tracks, now_s)
@@ -188,8 +198,7 @@ class AirborneEngine:
                 and T.newest_first_seen < now_s - self._tracking.detect_window_s
                 and horiz.min() > env.caution_m
             ):
-                if self._threats:
-                    self._threats = {}
+                self._threat_src = None
                 return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
             rng = np.hypot(horiz, rel3[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").
@@ -201,16 +210,10 @@ class AirborneEngine:
             top = int(np.argmax(urgency))
             top_level = int(threat[top])
             pos, rel = pos3.T, rel3.T  # (n, 3) views for the branches below
-            if top_level >= CAUTION:
-                idx = np.flatnonzero(threat >= CAUTION)
-                ids, vz = T.track_id[idx].tolist(), np.abs(rel3[2, idx]).tolist()
-                self._threats = dict(
-                    zip(ids, zip(threat[idx].tolist(), horiz[idx].tolist(), vz, strict=True), strict=True)
-                )
-            elif self._threats:
-                self._threats = {}
+            # Kept as this step's arrays; turned into a dict only if someone asks (the daemon, at 1 Hz).
+            self._threat_src = (T.track_id, threat, horiz, rel3[2]) if top_level >= CAUTION else None
         else:
-            self._threats = {}
+            self._threat_src = None
             pos = rel = np.zeros((0, 3))
             threat = np.zeros(0, np.int64)
             urgency = np.zeros(0)
@@ -244,6 +247,10 @@ class AirborneEngine:
                 row = self._tracks.row_of(self._encounter.track_id) if self._encounter else None
                 if row is not None:  # hovering, the track may be outside the small vertical envelope
                     self._hover_timeout(now_s, own, row, pos, env, out)
+                return
+            enc = self._encounter
+            if enc is not None and enc.action in HOVERING and own.ground_speed_m_s >= self._hover_speed:
+                self._clear_since = None  # "hover, forward speed 0": judged once stopped, not while braking
                 return
             self._clear_since = now_s if self._clear_since is None else self._clear_since
             if now_s - self._clear_since >= self._params.clear_hold_s:

@@ -225,7 +225,7 @@ class Daemon:
                 self._rebooted()
             self._want_step()
         elif t == "HEARTBEAT":
-            if msg.autopilot != M.MAV_AUTOPILOT_INVALID:
+            if msg.autopilot != M.MAV_AUTOPILOT_INVALID and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
                 self._autopilot_heartbeat(msg)
         elif t == "TIMESYNC":
             if self.lockstep and msg.tc1 == 0 and msg.get_srcComponent() == 1:

@@ -51,6 +51,7 @@ class OwnTracker:
     mission_seq: int = 0
     resume_course_rad: float | None = None
 
+    yaw_rad: float = math.nan  # ATTITUDE: the heading's fallback
     rejected: int = 0  # own-state messages with coordinates off the globe (counted, not used)
 
     def update(self, msg: Any) -> None:
@@ -63,7 +64,11 @@ class OwnTracker:
             self.t_s = msg.time_boot_ms / 1000.0
             self.x_m, self.y_m, self.z_m = float(x), float(y), float(z)
             self.vn, self.ve, self.vu = msg.vx / 100.0, msg.vy / 100.0, -msg.vz / 100.0
-            self.heading_rad = math.radians(msg.hdg / 100.0) if msg.hdg != 65535 else self.heading_rad
+            self.heading_rad = math.radians(msg.hdg / 100.0) if msg.hdg != 65535 else self.yaw_rad
+        elif t == "ATTITUDE":
+            self.yaw_rad = float(msg.yaw) % (2 * math.pi) if math.isfinite(msg.yaw) else self.yaw_rad
+            if not math.isfinite(self.heading_rad):  # a stack that leaves GLOBAL_POSITION_INT hdg unknown
+                self.heading_rad = self.yaw_rad
         elif t == "HEARTBEAT":
             self.mode = int(msg.custom_mode)
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)

@@ -21,7 +21,7 @@ Handler = Callable[[MAVLinkMessage, "UdpLink"], None]
 Tap = Callable[[bytes], None]  # sees every frame sent and every good frame received (the .tlog)
 _log = logging.getLogger(__name__)
 RCVBUF_BYTES = 8 << 20  # asked for; Linux caps it at net.core.rmem_max
-MAX_BURST = 2000  # datagrams handled per wake-up before the loop gets a turn
+MAX_BURST = 500  # datagrams per wake-up: bounds how old the first of a burst is at its step (~20 ms)
 
 
 class UdpLink:

@@ -1,0 +1,283 @@
+"""CAS daemon benchmarks (issue 4), against the real ``uamcas daemon`` process over UDP.
+
+The bench plays the autopilot and the sensor: HEARTBEAT (ArduCopter, armed, AUTO), own state
+at 10 Hz in cruise, and N background tracks at 10 Hz each (far off, no threat), in real time.
+
+1. Latency: a trusted track (observed for longer than the 3 s DETECT window, outside the caution
+   envelope) is moved inside it by one ADSB_VEHICLE; the time from sending that datagram to
+   receiving the daemon's first guided command (DO_SET_MODE GUIDED), both stamped with
+   ``perf_counter`` in this process. The bench ACKs the commands, moves the track out, ACKs the
+   resume and repeats. To make a trial take ~2 s instead of ~20 s, the daemon runs with a copy of
+   the islands in which the de-escalation holds (clear_hold_s, recovery_s) are 0.5 s; the path
+   from datagram to command is the same code.
+2. Ingest: ADSB_VEHICLE sent as fast as the bench can (about 30,000/s), for 4 s; the rate is
+   datagrams handled per CPU second of the daemon (utime + stime from /proc), and the kernel's
+   drop counter for its socket says whether it kept up in wall time too.
+3. Resident memory (VmRSS) of the daemon with 1,000 live tracks.
+
+Run: .venv/bin/python bench/bench_daemon.py [--trials 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import shutil
+import socket
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from tqdm import tqdm
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from uamcas_mav.islands import load_islands  # noqa: E402
+from uamcas_mav.mavlink.codec import Codec  # noqa: E402
+from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop  # noqa: E402
+
+M = mavlink
+DATA = ROOT / "uamcas_mav/data"
+FLAGS = (
+    M.ADSB_FLAGS_VALID_COORDS | M.ADSB_FLAGS_VALID_ALTITUDE | M.ADSB_FLAGS_VALID_HEADING | M.ADSB_FLAGS_VALID_VELOCITY
+)
+CRUISE_ALT_M = 304.8
+
+
+class FakeAutopilot:
+    """System 1: autopilot (component 1) and sensor (component 156) on one UDP socket."""
+
+    def __init__(self, port: int, origin: tuple[float, float, float]) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4 << 20)
+        self.sock.connect(("127.0.0.1", port))
+        self.ap, self.sensor = Codec(1, 1), Codec(1, 156)
+        self.lat, self.lon, alt0 = origin
+        self.alt_mm = round((alt0 + CRUISE_ALT_M) * 1000)
+        self.t_ms = 0
+        self.commands: list[tuple[float, object]] = []  # (perf_counter at receipt, message)
+        self._stop = False
+        self._rx = threading.Thread(target=self._receive, daemon=True)
+        self._rx.start()
+
+    def _receive(self) -> None:
+        self.sock.settimeout(0.2)
+        codec = Codec(255, 0)
+        while not self._stop:
+            try:
+                data = self.sock.recv(65536)
+            except (TimeoutError, ConnectionRefusedError):
+                continue
+            now = time.perf_counter()
+            for m in codec.decode(data):
+                if m.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                    self.commands.append((now, m))
+
+    def send(self, data: bytes) -> None:
+        with contextlib.suppress(BlockingIOError, ConnectionRefusedError):  # flooding: the bench's own buffer
+            self.sock.send(data)
+
+    def heartbeat(self) -> None:
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
+        self.send(self.ap.encode(self.ap.mav.heartbeat_encode(M.MAV_TYPE_DODECAROTOR, 3, base, 3, M.MAV_STATE_ACTIVE)))
+        self.send(self.ap.encode(self.ap.mav.extended_sys_state_encode(0, M.MAV_LANDED_STATE_IN_AIR)))
+
+    def position(self) -> None:
+        """Cruising north at 30 m/s (the position is held: only the clock and the velocity matter)."""
+        msg = self.ap.mav.global_position_int_encode(
+            self.t_ms, round(self.lat * 1e7), round(self.lon * 1e7), self.alt_mm, 304800, 3000, 0, 0, 0
+        )
+        self.send(self.ap.encode(msg))
+
+    def track(self, icao: int, north_m: float, east_m: float) -> bytes:
+        lat = self.lat + north_m / 111_200.0
+        lon = self.lon + east_m / (111_200.0 * math.cos(math.radians(self.lat)))
+        msg = self.sensor.mav.adsb_vehicle_encode(
+            icao, round(lat * 1e7), round(lon * 1e7), M.ADSB_ALTITUDE_TYPE_GEOMETRIC, self.alt_mm, 0, 0, 0,
+            b"DRN%05d" % (icao % 100000), M.ADSB_EMITTER_TYPE_UAV, 0, FLAGS, 0,
+        )  # fmt: skip
+        return self.sensor.encode(msg)
+
+    def ack(self, command: int) -> None:
+        self.send(self.ap.encode(self.ap.mav.command_ack_encode(command, M.MAV_RESULT_ACCEPTED, 0, 0, 1, 196)))
+
+    def close(self) -> None:
+        self._stop = True
+        self._rx.join(1)
+        self.sock.close()
+
+
+def fast_islands(tmp: Path) -> Path:
+    shutil.copytree(DATA, tmp, dirs_exist_ok=True)
+    man = tmp / "manoeuvres.toml"
+    text = man.read_text().replace("clear_hold_s = 5.0", "clear_hold_s = 0.5")
+    man.write_text(text.replace("recovery_s = 10.0", "recovery_s = 0.5"))
+    return tmp
+
+
+def cpu_s(pid: int) -> float:
+    f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()  # noqa: SIM115
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rss_mb(pid: int) -> float:
+    for line in open(f"/proc/{pid}/status"):  # noqa: SIM115
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return math.nan
+
+
+def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
+    islands = load_islands()
+    frame = islands.geography.frame
+    origin = (frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_amsl_m)
+    port = free_udp_port()
+    logs = work / f"daemon-{n_tracks}"
+    args = ["daemon", "--master", f"udpin:127.0.0.1:{port}", "--config", "multicopter", "--log-dir", str(logs)]
+    args += ["--islands", str(fast_islands(work / "islands"))]
+    with (work / f"daemon-{n_tracks}.log").open("w") as fh:
+        proc = start_uamcas(args, fh)
+    time.sleep(2.0)
+    ap = FakeAutopilot(port, origin)
+    _SEND[0] = ap.send
+    background = [ap.track(10_000 + i, 20_000 + (i // 50) * 200, -10_000 + (i % 50) * 400) for i in range(n_tracks)]
+    trial_id = 500
+    state = {"phase": "settle", "since": time.perf_counter(), "trigger": 0.0, "tick": 0}
+    latencies: list[float] = []
+    rss: list[float] = []
+    next_tick = time.perf_counter()
+    bar = tqdm(total=trials, desc=f"latency, {n_tracks} tracks", unit="trial")
+    seen = 0
+    try:
+        while len(latencies) < trials:
+            now = time.perf_counter()
+            if now < next_tick:
+                time.sleep(min(0.002, next_tick - now))
+                continue
+            next_tick += 0.1  # one 10 Hz tick of autopilot time per 100 ms of wall time
+            ap.t_ms += 100
+            state["tick"] += 1
+            if state["tick"] % 10 == 0:
+                ap.heartbeat()
+                rss.append(rss_mb(proc.pid))
+            ap.position()
+            spread(background, 0.08)  # the sensor's updates spread over the tick, as a real one's are
+            age = time.perf_counter() - state["since"]
+            phase = state["phase"]
+            new = ap.commands[seen:]
+            seen = len(ap.commands)
+            for _, m in new:
+                ap.ack(m.command)
+            if phase == "settle":  # the trial track, trusted outside caution (3 km ahead)
+                ap.send(ap.track(trial_id, 3000.0, 0.0))
+                if age > 4.0:
+                    state.update(phase="armed")
+            elif phase == "armed":
+                state["trigger"] = time.perf_counter()
+                ap.send(ap.track(trial_id, 1000.0, 0.0))  # inside the 1,670 m caution envelope
+                state.update(phase="wait", since=state["trigger"])
+            elif phase == "wait":
+                guided = [t for t, m in new if m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 4]
+                if guided:
+                    latencies.append((guided[0] - state["trigger"]) * 1e3)
+                    bar.update(1)
+                    state.update(phase="clear", since=time.perf_counter())
+                elif age > 3.0:
+                    raise RuntimeError(f"no guided command within 3 s; see {work}/daemon-{n_tracks}.log")
+                else:
+                    ap.send(ap.track(trial_id, 1000.0, 0.0))
+            elif phase == "clear":  # the track is gone; wait for the resume and the quiet sky
+                if any(m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 3 for _, m in new):
+                    state.update(phase="cool", since=time.perf_counter())
+            elif phase == "cool" and age > 4.5:  # past recovery (0.5 s) and the old track's expiry (3 s)
+                trial_id += 1
+                state.update(phase="settle", since=time.perf_counter())
+        bar.close()
+        result: dict = {"tracks": n_tracks, "trials": trials}
+        lat = np.array(latencies)
+        result.update(
+            latency_p50_ms=float(np.percentile(lat, 50)),
+            latency_p99_ms=float(np.percentile(lat, 99)),
+            latency_max_ms=float(lat.max()),
+            rss_max_mb=max(rss),
+        )
+        if ingest:
+            result.update(ingest_rate(ap, proc.pid, port))
+    finally:
+        ap.close()
+        stop(proc)
+    s = json.loads((logs / "stats.json").read_text())
+    result["kernel_drops"] = s["link"].get("kernel_drops")
+    result["handler_errors"] = s["link"].get("handler_errors", 0)
+    return result
+
+
+def spread(frames: list[bytes], over_s: float, send=None) -> None:
+    """Send ``frames`` evenly over ``over_s`` seconds (in 10 slices)."""
+    n = max(1, len(frames) // 10)
+    t0 = time.perf_counter()
+    for k in range(0, len(frames), n):
+        for f in frames[k : k + n]:
+            (send or _SEND[0])(f)
+        wait = t0 + over_s * (k + n) / len(frames) - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+
+
+_SEND: list = [None]
+
+
+def kernel_drops(port: int) -> int:
+    for line in open("/proc/net/udp").read().splitlines()[1:]:  # noqa: SIM115
+        f = line.split()
+        if f[1].endswith(f":{port:04X}"):
+            return int(f[-1])
+    return 0
+
+
+def ingest_rate(ap: FakeAutopilot, pid: int, port: int) -> dict:
+    """ADSB_VEHICLE at a paced 20,000/s for 4 s, then as fast as this process can send for 4 s;
+    datagrams the daemon handled (sent minus the kernel's drops) per wall and per CPU second."""
+    flood = [ap.track(200_000 + i, 30_000 + (i // 100) * 100, (i % 100) * 100) for i in range(5000)]
+    out: dict = {}
+    for name, rate in (("paced", 20_000), ("max", math.inf)):
+        c0, d0, t0, sent = cpu_s(pid), kernel_drops(port), time.perf_counter(), 0
+        while time.perf_counter() - t0 < 4.0:
+            chunk = flood[(sent % 5000) : (sent % 5000) + 200]
+            for f in chunk:
+                ap.send(f)
+            sent += len(chunk)
+            ap.t_ms += 10
+            ap.position()
+            ahead = t0 + sent / rate - time.perf_counter()
+            if ahead > 0:
+                time.sleep(ahead)
+        wall = time.perf_counter() - t0
+        time.sleep(1.0)  # let it drain
+        used, dropped = cpu_s(pid) - c0, kernel_drops(port) - d0
+        handled = sent - dropped
+        out[name] = {"sent_per_s": round(sent / wall), "dropped": dropped, "handled_per_wall_s": round(handled / wall),
+                     "handled_per_cpu_s": round(handled / used)}  # fmt: skip
+    return {"ingest": out}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--trials", type=int, default=20)
+    a = p.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="uamcas-bench-daemon-"))
+    rows = [run(10, a.trials, work, ingest=False), run(1000, a.trials, work, ingest=True)]
+    for r in rows:
+        print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,184 @@
+"""The daemon's sans-IO parts on their own: flight-stack handlers, command confirmation, the
+pilot hand-over, the link watch; and the stream links (TCP, serial over a real pty)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import tty
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.core.outputs import DivertTo, Hover, ResumeRoute, TurnTo
+from uamcas_mav.daemon.authority import Authority
+from uamcas_mav.daemon.confirm import MAX_ATTEMPTS, CommandTracker
+from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.daemon.link_watch import LinkWatch
+from uamcas_mav.daemon.stacks import ArduPilotHandler, Px4Handler, handler_for
+from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD
+from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.mavlink.link import open_link
+
+M = mavlink
+
+
+@pytest.fixture
+def own(islands) -> OwnTracker:
+    o = OwnTracker(islands.geography.frame)
+    o.x_m, o.y_m, o.z_m, o.ve, o.vn, o.vu, o.heading_rad = 1000.0, -2000.0, 304.8, 0.0, 40.0, 0.0, 0.0
+    o.mission_seq = 4
+    return o
+
+
+def roundtrip(msg):
+    codec = Codec(1, 196)
+    return Codec(255, 0).decode(codec.encode(msg))[0]
+
+
+def test_ardupilot_mode_numbers_follow_the_vehicle_type(islands) -> None:
+    mav = Codec(1, 196).mav
+    copter = ArduPilotHandler(mav, islands.geography.frame, M.MAV_TYPE_DODECAROTOR)
+    plane = ArduPilotHandler(mav, islands.geography.frame, M.MAV_TYPE_VTOL_TILTROTOR)
+    assert (copter.guided, copter.auto, copter.land) == (4, 3, 9)
+    assert (plane.guided, plane.auto, plane.land) == (15, 10, 20)
+    assert copter.is_own_avoidance(19) and plane.is_own_avoidance(14)
+    assert copter.mode_name(5) == "LOITER" and plane.mode_name(19) == "QLOITER"
+    hb = mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
+    assert isinstance(handler_for(hb, mav, islands.geography.frame, 2.0), Px4Handler)
+
+
+def test_ardupilot_hover_targets_the_stopping_point(islands, own) -> None:
+    h = ArduPilotHandler(Codec(1, 196).mav, islands.geography.frame, M.MAV_TYPE_DODECAROTOR, decel_m_s2=2.0)
+    mode, repo = (roundtrip(c.msg) for c in h.commands(Hover(0.0, 1, "t"), own))
+    assert mode.command == M.MAV_CMD_DO_SET_MODE and int(mode.param2) == 4
+    assert repo.command == M.MAV_CMD_DO_REPOSITION
+    x, y, _ = islands.geography.frame.to_local(repo.x * 1e-7, repo.y * 1e-7, 0.0)
+    assert float(x) == pytest.approx(1000.0, abs=1.0) and float(y) == pytest.approx(-2000.0 + 400.0, abs=1.0)
+
+
+def test_px4_offboard_streams_a_setpoint_before_switching(islands, own) -> None:
+    h = Px4Handler(Codec(1, 196).mav, islands.geography.frame)
+    cmds = h.commands(TurnTo(0.0, 1, "t", math.radians(90), "right"), own)
+    first, mode = (roundtrip(c.msg) for c in cmds)
+    assert first.get_type() == "SET_POSITION_TARGET_GLOBAL_INT" and cmds[0].command < 0  # no ACK for a setpoint
+    assert mode.command == M.MAV_CMD_DO_SET_MODE and (int(mode.param2), int(mode.param3)) == (6, 0)
+    assert cmds[1].mode == OFFBOARD and h.mode_name(OFFBOARD) == "OFFBOARD"
+    assert [m.get_type() for m in h.periodic(own)] == ["SET_POSITION_TARGET_GLOBAL_INT"]
+    resume = [roundtrip(c.msg) for c in h.commands(ResumeRoute(0.0, None, "clear"), own)]
+    assert resume[0].command == M.MAV_CMD_DO_SET_MISSION_CURRENT and resume[0].param1 == 4
+    assert (int(resume[1].param2), int(resume[1].param3)) == (4, 4) and h.mode_name(MISSION) == "MISSION"
+    assert h.periodic(own) == []  # back on the mission: the stream stops
+
+
+def test_confirmation_retries_then_escalates_and_reports_execution(islands, own) -> None:
+    h = ArduPilotHandler(Codec(1, 196).mav, islands.geography.frame, M.MAV_TYPE_DODECAROTOR)
+    t = CommandTracker()
+    d = DivertTo(0.0, 1, "e", "V3", 48.3, 11.6)
+    assert len(t.submit("DivertTo V3", h.commands(d, own), 0.0, 1, d)) == 2
+    assert t.on_ack(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_ACCEPTED, 0.1) is None  # one of two
+    done = t.on_ack(M.MAV_CMD_DO_REPOSITION, M.MAV_RESULT_ACCEPTED, 0.2)
+    assert done.executed and done.mode == 4 and done.item is d
+    t.submit("Hover", h.commands(Hover(1.0, 1, "t"), own), 1.0, 1)
+    out = None
+    now = 1.0
+    for _ in range(MAX_ATTEMPTS):
+        out = t.on_ack(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_DENIED, now)
+        now += 0.6
+        _, failure = t.poll(now)
+        out = out or failure
+    assert out is not None and not out.executed and "DENIED after 3 attempts" in out.detail
+    assert t.stats["escalated"] == 1 and t.stats["rejected_DENIED"] == 3
+    t.submit("Hover", h.commands(Hover(9.0, 1, "t"), own), 9.0, 1)  # never answered
+    sent = [t.poll(9.0 + k)[0] for k in range(1, 4)]
+    assert [len(s) for s in sent[:2]] == [2, 2] and t.stats["ack_timeout"] >= 2 and not t.busy
+
+
+def test_authority_hands_over_on_a_foreign_mode(islands) -> None:
+    h = ArduPilotHandler(Codec(1, 196).mav, islands.geography.frame, M.MAV_TYPE_DODECAROTOR)
+    a = Authority(h)
+    assert a.observe(3, airborne=True) is None  # the mission
+    a.requested(h.land_here())
+    assert a.observe(9, airborne=True) is None  # the daemon's own LAND, before its ACK
+    a.executed(9)
+    took = a.observe(5, airborne=True)  # LOITER: the pilot
+    assert took is not None and not took.commanding and "LOITER" in took.reason and not a.may_command
+    assert a.observe(4, airborne=True) is None and not a.may_command
+    back = a.observe(3, airborne=True)
+    assert back is not None and back.commanding and a.may_command
+    assert a.observe(19, airborne=True).reason.startswith("autopilot flies its own avoidance (AVOID_ADSB)")
+
+
+def test_link_watch() -> None:
+    w = LinkWatch()
+    assert not w.poll(0.0)
+    w.heard(0.0)
+    assert not w.poll(2.9) and w.poll(3.1) and not w.poll(5.0) and not w.up
+    assert w.heard(6.0) == pytest.approx(6.0) and w.up and w.losses == 1
+
+
+async def _exchange(url: str, peer_reader, peer_write) -> list:
+    """Open the daemon's stream link on ``url``; the peer sends a heartbeat and reads one back."""
+    got: list = []
+    ap = Codec(1, 1)
+    hb = ap.encode(ap.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4))
+    link = open_link(parse_endpoint(url), Codec(1, 196), lambda m, _l: got.append(m), "master")
+    async with link:
+        for _ in range(100):
+            if link.stats["connects"]:
+                break
+            await asyncio.sleep(0.02)
+        peer_write(hb[:7])  # a frame split across two reads: stream framing must join it
+        await asyncio.sleep(0.05)
+        peer_write(hb[7:])
+        link.send(Codec(1, 196).mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 4))
+        back = await peer_reader()
+        for _ in range(50):
+            if got:
+                break
+            await asyncio.sleep(0.02)
+    parsed = Codec(255, 0).decode_stream(back)
+    return [got, parsed]
+
+
+@pytest.mark.asyncio
+async def test_tcp_link_to_an_autopilot_server() -> None:
+    conns: list = []
+    server = await asyncio.start_server(lambda r, w: conns.append((r, w)), "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+
+    async def read() -> bytes:
+        return await conns[0][0].read(280)
+
+    try:
+        got, back = await _exchange(f"tcp:127.0.0.1:{port}", read, lambda b: conns[0][1].write(b))
+    finally:
+        server.close()
+    assert [m.get_type() for m in got] == ["HEARTBEAT"] and got[0].custom_mode == 4
+    assert back[0].get_type() == "HEARTBEAT" and back[0].get_srcComponent() == 196
+
+
+@pytest.mark.asyncio
+async def test_serial_link_over_a_pty() -> None:
+    master_fd, slave_fd = os.openpty()
+    tty.setraw(master_fd)
+    device = os.ttyname(slave_fd)
+    loop = asyncio.get_running_loop()
+
+    async def read() -> bytes:
+        return await loop.run_in_executor(None, os.read, master_fd, 280)
+
+    try:
+        got, back = await _exchange(f"{device},115200", read, lambda b: os.write(master_fd, b))
+    finally:
+        os.close(master_fd)
+        os.close(slave_fd)
+    assert [m.get_type() for m in got] == ["HEARTBEAT"]
+    assert back[0].get_type() == "HEARTBEAT" and back[0].get_srcComponent() == 196
+
+
+def test_mode_names_match_pymavlink() -> None:
+    assert mavutil.mode_mapping_bynumber(M.MAV_TYPE_DODECAROTOR)[4] == "GUIDED"
