@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import os
 import random
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 from pymavlink import mavutil
 
@@ -33,7 +36,7 @@ CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, lands
 
 
 def executed(log_dir) -> list[str]:
-    return [e["action"] for e in events(log_dir) if e.get("status") == "executed"]
+    return [e["action"] for e in events(log_dir) if e.get("status") == "executed" and e["phase"] != "ground"]
 
 
 def fly(tmp_path, *, sitl_extra=(), daemon_extra=("--depart-at", "0"), during=None, until_landed=True):
@@ -87,6 +90,12 @@ def test_link_cut_restored_and_tlog(tmp_path) -> None:
     assert seen[(196, "HEARTBEAT")] > 3 and seen[(196, "COLLISION")] >= 1 and seen[(196, "COMMAND_LONG")] >= 3
     assert seen[(156, "ADSB_VEHICLE")] > 10
     assert stamps == sorted(stamps) and abs(stamps[-1] - os.path.getmtime(logs / "session.tlog")) < 60
+    # And MAVProxy's log tool (mavlogdump.py, installed with pymavlink) reads it as a user would.
+    dump = subprocess.run(
+        [sys.executable, str(Path(sys.executable).parent / "mavlogdump.py"), "--types", "COLLISION,STATUSTEXT",
+         str(logs / "session.tlog")], capture_output=True, text=True, timeout=60, check=True,
+    )  # fmt: skip
+    assert "COLLISION {" in dump.stdout and "UAM-CAS" in dump.stdout
 
 
 def hostile(proxy: UdpProxy) -> dict[str, int]:

@@ -16,7 +16,7 @@ SCENARIO_5 = Path(__file__).resolve().parent.parent / "scenarios/airborne/05_dro
 
 def executed(result: dict) -> list[str]:
     """The manoeuvres the autopilot accepted (the daemon reports those, not its requests)."""
-    return [e["action"] for e in result["events"] if e.get("status") == "executed"]
+    return [e["action"] for e in result["events"] if e.get("status") == "executed" and e["phase"] != "ground"]
 
 
 def inside_warning(result: dict, env) -> bool:
@@ -73,10 +73,12 @@ def test_scenario1_hovers_for_the_drone_from_the_right(islands, tmp_path, config
 
 def test_ground_hold_then_departure(islands, tmp_path) -> None:
     r = fly(islands, GROUND_1, "vectored_thrust", workdir=tmp_path)
-    ground = [e for e in r["events"] if e["phase"] == "ground"]
+    ground = [e for e in r["events"] if e["phase"] == "ground" and e["action"] != "mission start"]
     assert ground[0]["action"].startswith("HoldOnGround"), ground
     assert ground[-1]["action"].startswith("DepartOnRoute route1") and ground[-1]["t_s"] == pytest.approx(360.0, abs=1)
     assert r["ground_delay_s"] == 300.0 and r["route"] == "route1" and r["destination"] == "V2"
+    start = next(e for e in r["events"] if e["action"] == "mission start")
+    assert start["status"] == "executed" and start["t_s"] >= ground[-1]["t_s"]  # armed and started: ACKed
     assert abs(r["air_delay_s"]) < 2.0 and r["total_delay_s"] == pytest.approx(300.0, abs=2.0)
 
 

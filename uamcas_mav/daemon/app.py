@@ -59,6 +59,7 @@ SEVERITY = {
 ARRIVED_M = 30.0
 AIRBORNE_M = 10.0  # above V1: a vehicle found armed and this high is flying (restart mid-flight)
 SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
+MISSION_START = "mission start"  # arming and starting the cleared route: confirmed like a manoeuvre
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
@@ -398,11 +399,12 @@ class Daemon:
     def _mission_done(self, done: str | None) -> None:
         if done == "uploaded" and not self._mission_started and self.handler is not None:
             self._mission_started = True
-            for c in (
+            start = [
                 self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
                 self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
-            ):
-                self._send(c.msg)
+            ]
+            for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now()):
+                self._send(msg)
         elif done == "downloaded":
             self._event(self._now(), self.engine.phase.value, "mission read", None, f"{len(self.missions.items)} items")
 
@@ -431,7 +433,7 @@ class Daemon:
     def _outcome(self, o: Outcome | None) -> None:
         if o is None:
             return
-        phase = self.engine.phase.value
+        phase = "ground" if o.label == MISSION_START else self.engine.phase.value
         status = "executed" if o.executed else "failed"
         o = dataclasses.replace(o, t_s=self._now())  # reported on the autopilot's clock
         self._event(o.t_s, phase, o.label, o.track, o.detail, status=status, requested_t_s=round(o.requested_s, 3))
