@@ -49,6 +49,7 @@ class Authority:
         """A manoeuvre was confirmed; ``mode`` is the mode it leaves the vehicle in."""
         if mode is not None:
             self.expected_mode = None if mode == self.handler.auto else mode
+            self.pending_modes = set()  # from now on a switch to any other mode is someone else's
 
     def observe(self, mode: int, airborne: bool) -> Handover | None:
         h = self.handler
