@@ -62,9 +62,10 @@ def test_scenario1_hovers_for_the_drone_from_the_right(islands, tmp_path, config
     assert done[0] == "Hover", done
     assert not r["collision"]
     if config == "vectored_thrust":
-        # Measured and documented in the scenario file: it has not stopped when the engine judges it
-        # clear of conflict, and the drone then meets it on the next leg (a diversion follows).
-        assert r["destination"] in ("V2", "V3")
+        # Measured and documented in the scenario file: it brakes for about 40 s, hovers, resumes, and
+        # the drone then meets it again on the next leg as same-direction traffic (a parallel offset).
+        assert done[:2] == ["Hover", "ResumeRoute"] and "ParallelOffset 2000 m right" in done, done
+        assert r["hover_time_s"] > 2.0 and r["destination"] == "V2"
         return
     assert done == ["Hover", "ResumeRoute"], done
     assert r["hover_time_s"] > 10.0 and r["destination"] == "V2"
