@@ -147,7 +147,6 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
         proc = start_uamcas(args, fh)
     time.sleep(2.0)
     ap = FakeAutopilot(port, origin)
-    _SEND[0] = ap.send
     background = [ap.track(10_000 + i, 20_000 + (i // 50) * 200, -10_000 + (i % 50) * 400) for i in range(n_tracks)]
     trial_id = 500
     state = {"phase": "settle", "since": time.perf_counter(), "trigger": 0.0, "tick": 0}
@@ -169,7 +168,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
                 ap.heartbeat()
                 rss.append(rss_mb(proc.pid))
             ap.position()
-            spread(background, 0.08)  # the sensor's updates spread over the tick, as a real one's are
+            spread(background, 0.08, ap.send)  # the sensor's updates spread over the tick, as a real one's are
             age = time.perf_counter() - state["since"]
             phase = state["phase"]
             new = ap.commands[seen:]
@@ -220,19 +219,16 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
     return result
 
 
-def spread(frames: list[bytes], over_s: float, send=None) -> None:
+def spread(frames: list[bytes], over_s: float, send) -> None:
     """Send ``frames`` evenly over ``over_s`` seconds (in 10 slices)."""
     n = max(1, len(frames) // 10)
     t0 = time.perf_counter()
     for k in range(0, len(frames), n):
         for f in frames[k : k + n]:
-            (send or _SEND[0])(f)
+            send(f)
         wait = t0 + over_s * (k + n) / len(frames) - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
-
-
-_SEND: list = [None]
 
 
 def kernel_drops(port: int) -> int:

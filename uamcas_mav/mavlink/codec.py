@@ -47,26 +47,19 @@ class Codec:
         rx.buf_index = 0
         rx.expected_length = mavlink.HEADER_LEN_V1 + 2
         rx.have_prefix_error = False
-        try:
-            msgs = rx.parse_buffer(datagram) or []
-        except Exception:  # pymavlink raises on some malformed input even in robust mode
-            self.errors["malformed"] += 1
-            return []
-        good = []
-        for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                self.errors["bad_data"] += 1
-            else:
-                good.append(m)
+        good = self._parse(rx, datagram)
         if rx.buf_len() > 0:
             self.errors["truncated"] += 1
         return good
 
     def decode_stream(self, chunk: bytes) -> list[MAVLinkMessage]:
         """A byte stream (TCP, serial): frames may span reads, so here the framing state is kept."""
+        return self._parse(self._stream, chunk)
+
+    def _parse(self, parser: mavlink.MAVLink, data: bytes) -> list[MAVLinkMessage]:
         try:
-            msgs = self._stream.parse_buffer(chunk) or []
-        except Exception:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises on some malformed input even in robust mode
             self.errors["malformed"] += 1
             return []
         good = []

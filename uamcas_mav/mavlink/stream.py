@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from uamcas_mav.mavlink.codec import Codec, MAVLinkMessage
 from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
-from uamcas_mav.mavlink.udp import Handler, Tap
+from uamcas_mav.mavlink.udp import Handler, Tap, deliver
 
 _log = logging.getLogger(__name__)
 REDIAL_S = 1.0
@@ -133,15 +133,6 @@ class StreamLink:
 
     def _received(self, data: bytes) -> None:
         self.stats["rx_bytes"] += len(data)
-        for msg in self.codec.decode_stream(data):
-            self.stats["rx"] += 1
-            if self.tap is not None:
-                self.tap(bytes(msg.get_msgbuf()))
-            self.systems_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
-            try:
-                self._handler(msg, self)  # type: ignore[arg-type]
-            except Exception:
-                self.stats["handler_errors"] += 1
-                _log.exception("%s: error handling %s", self.name, msg.get_type())
+        deliver(self, self.codec.decode_stream(data), self._handler)
         if self.on_burst is not None:
             self.on_burst()

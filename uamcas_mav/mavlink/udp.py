@@ -13,6 +13,7 @@ import logging
 import socket
 from collections import Counter
 from collections.abc import Callable
+from typing import Any
 
 from uamcas_mav.mavlink.codec import Codec, MAVLinkMessage
 from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
@@ -130,13 +131,19 @@ class UdpLink:
             self.stats["foreign_peer"] += 1
             return
         self.stats["rx_datagrams"] += 1
-        for msg in self.codec.decode(data):
-            self.stats["rx"] += 1
-            if self.tap is not None:
-                self.tap(bytes(msg.get_msgbuf()))
-            self.systems_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
-            try:
-                self._handler(msg, self)
-            except Exception:  # a bad message must never take the link down: count and log it
-                self.stats["handler_errors"] += 1
-                _log.exception("%s: error handling %s", self.name, msg.get_type())
+        deliver(self, self.codec.decode(data), self._handler)
+
+
+def deliver(link: Any, msgs: list[MAVLinkMessage], handler: Callable[[MAVLinkMessage, Any], None]) -> None:
+    """Hand received messages to the link's handler: counted, tapped (.tlog), and a message that
+    makes the handler raise is counted and logged — it must never take the link down."""
+    for msg in msgs:
+        link.stats["rx"] += 1
+        if link.tap is not None:
+            link.tap(bytes(msg.get_msgbuf()))
+        link.systems_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
+        try:
+            handler(msg, link)
+        except Exception:
+            link.stats["handler_errors"] += 1
+            _log.exception("%s: error handling %s", link.name, msg.get_type())
