@@ -1,6 +1,12 @@
 """The simulated flight stack: ArduPilot-numbered modes, arming, commands, missions, parameters,
-guided targets and telemetry streams, over one ``Ownship``. Sans-IO: ``handle(msg, now)`` and
-``telemetry(now)`` return the messages to send; the SITL runner owns the sockets and the clock.
+guided targets and telemetry streams, over one ``Ownship``. Sans-IO: ``handle(msg, now, link)``
+returns the messages to send, ``due(now, link)`` the stream messages due on a link and ``build``
+makes one; the SITL runner owns the sockets and the clock.
+
+Streams are per link, as on ArduPilot's serial ports: a *stock* link (the CAS link) sends
+HEARTBEAT only until a client asks with SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; the GCS and
+API links stream the default set. EXTENDED_SYS_STATE is in the default set of the GCS and API links
+(MAVSDK and GCSs ask for it anyway); on a stock link it, like ADSB_VEHICLE, comes only on request.
 
 Every COMMAND_LONG / COMMAND_INT addressed to this vehicle is answered with a COMMAND_ACK
 (MAV_RESULT_UNSUPPORTED for the ones it does not implement); commands for another system are
@@ -42,6 +48,19 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
 }
+STOCK_RATES_HZ = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0}
+#: Messages a client may ask for beyond the default set (ADSB_VEHICLE: the sensor's reports, forwarded)
+REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {M.MAVLINK_MSG_ID_ADSB_VEHICLE}
+#: REQUEST_DATA_STREAM groups, as ArduPilot groups its streams (GCS_MAVLink: STREAM_POSITION, ...)
+DATA_STREAMS = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_MISSION_CURRENT,
+    ),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+}  # fmt: skip
+DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = tuple(m for group in DATA_STREAMS.values() for m in group)
 FORCE_DISARM = 21196
 
 
@@ -61,6 +80,7 @@ class Autopilot:
         self.armed = False
         self.deny_modes: set[int] = set()  # fault injection (``--deny-mode``): modes it refuses to enter
         self.mission = MissionStore(mav)
+        self.mission.home = self.home
         self._planned_version = -1
         self._route_items: list[int] = []  # mission seq of each route point after the start
         self.params: dict[str, float] = {
@@ -73,12 +93,21 @@ class Autopilot:
             "RTL_ALT": geo.cruise_altitude_m * 100.0,
             "ADSB_ENABLE": 1.0,
         }
-        self._intervals = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
-        self._next_due = dict.fromkeys(self._intervals, 0.0)
+        self._intervals: dict[str, dict[int, float]] = {}  # link -> message id -> interval (s)
+        self._next_due: dict[str, dict[int, float]] = {}
         self.stats: Counter[str] = Counter()
         self.now_s = 0.0
         self._geodetic_key: tuple[float, float, float] | None = None
         self._geodetic = self.home
+
+    def add_link(self, name: str, stock: bool) -> None:
+        rates = STOCK_RATES_HZ if stock else DEFAULT_RATES_HZ
+        self._intervals[name] = {k: 1.0 / v for k, v in rates.items()}
+        self._next_due[name] = dict.fromkeys(self._intervals[name], 0.0)
+
+    def wants(self, link: str, msg_id: int) -> bool:
+        """Is this message streamed on the link (the sensor's ADSB_VEHICLE asks this)."""
+        return msg_id in self._intervals.get(link, {})
 
     # ------------------------------------------------------------------ state
     @property
@@ -119,14 +148,17 @@ class Autopilot:
             self._plan_mission()
 
     # ------------------------------------------------------------------ input
-    def handle(self, msg: Any, now_s: float) -> list[Any]:
+    def handle(self, msg: Any, now_s: float, link: str = "") -> list[Any]:
         t = msg.get_type()
         target = getattr(msg, "target_system", None)
         if target not in (None, 0, self.system):
             self.stats["other_system"] += 1
             return []
         if t in ("COMMAND_LONG", "COMMAND_INT"):
-            return self._command(msg, t == "COMMAND_INT")
+            return self._command(msg, t == "COMMAND_INT", link)
+        if t == "REQUEST_DATA_STREAM":
+            self._data_stream(link, int(msg.req_stream_id), int(msg.req_message_rate), bool(msg.start_stop))
+            return []  # no ACK in this protocol
         if t.startswith("MISSION_"):
             out = self.mission.handle(msg, now_s)
             if t == "MISSION_SET_CURRENT" and self.behaviour == "auto":
@@ -147,7 +179,7 @@ class Autopilot:
     def _ack(self, msg: Any, command: int, result: int) -> Any:
         return self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
-    def _command(self, msg: Any, is_int: bool) -> list[Any]:
+    def _command(self, msg: Any, is_int: bool, link: str) -> list[Any]:
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         if is_int:
@@ -167,7 +199,7 @@ class Autopilot:
             M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda: self._set_mode(self.modes.rtl),
             M.MAV_CMD_NAV_LAND: lambda: self._set_mode(self.modes.land),
             M.MAV_CMD_NAV_VTOL_LAND: lambda: self._set_mode(self.modes.land),
-            M.MAV_CMD_SET_MESSAGE_INTERVAL: lambda: self._set_interval(int(p[0]), p[1]),
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: lambda: self._set_interval(link, int(p[0]), p[1]),
             M.MAV_CMD_REQUEST_MESSAGE: lambda: self._request_message(int(p[0])),
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda: self._request_message(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
             M.MAV_CMD_GET_HOME_POSITION: lambda: self._request_message(M.MAVLINK_MSG_ID_HOME_POSITION),
@@ -218,16 +250,16 @@ class Autopilot:
         return M.MAV_RESULT_ACCEPTED, []
 
     def _mission_start(self, first: int) -> tuple[int, list[Any]]:
-        if not self.mission.items or not self.armed:
-            return M.MAV_RESULT_DENIED, []
-        self.mission.set_current(min(max(first, 0), len(self.mission.items) - 1))
+        if len(self.mission.items) < 2 or not self.armed:
+            return M.MAV_RESULT_DENIED, []  # item 0 is home: a mission of home alone has nothing to fly
+        self.mission.set_current(min(max(first, 1), len(self.mission.items) - 1))
         self._set_mode(self.modes.auto)
         return M.MAV_RESULT_ACCEPTED, []
 
     def _set_current(self, seq: int) -> tuple[int, list[Any]]:
-        if not 0 <= seq < len(self.mission.items):
+        if not 0 <= seq < len(self.mission.items) or len(self.mission.items) < 2:
             return M.MAV_RESULT_DENIED, []
-        return M.MAV_RESULT_ACCEPTED, self.mission.set_current(seq)
+        return M.MAV_RESULT_ACCEPTED, self.mission.set_current(max(seq, 1))  # home (0) is never flown
 
     def _reposition(self, lat: float, lon: float, alt: float, frame: int, speed: float) -> tuple[int, list[Any]]:
         if self.landed or not (math.isfinite(lat) and math.isfinite(lon)) or abs(lat) > 90 or abs(lon) > 180:
@@ -248,22 +280,34 @@ class Autopilot:
         self.vehicle.speed_limit_m_s = None if speed < 0 else speed  # -1: back to the default
         return M.MAV_RESULT_ACCEPTED, []
 
-    def _set_interval(self, msg_id: int, interval_us: float) -> tuple[int, list[Any]]:
-        if msg_id not in DEFAULT_RATES_HZ:
+    def _set_interval(self, link: str, msg_id: int, interval_us: float) -> tuple[int, list[Any]]:
+        if msg_id not in REQUESTABLE or link not in self._intervals:
             return M.MAV_RESULT_DENIED, []
+        intervals = self._intervals[link]
         if interval_us == -1:
-            self._intervals.pop(msg_id, None)
+            intervals.pop(msg_id, None)
         elif interval_us == 0:
-            self._intervals[msg_id] = 1.0 / DEFAULT_RATES_HZ[msg_id]
+            intervals[msg_id] = 1.0 / DEFAULT_RATES_HZ.get(msg_id, 10.0)
         elif interval_us > 0:
-            self._intervals[msg_id] = interval_us / 1e6
+            intervals[msg_id] = interval_us / 1e6
         else:
             return M.MAV_RESULT_DENIED, []
-        self._next_due[msg_id] = self.now_s
+        self._next_due[link][msg_id] = self.now_s
         return M.MAV_RESULT_ACCEPTED, []
 
+    def _data_stream(self, link: str, group: int, rate_hz: int, start: bool) -> None:
+        if link not in self._intervals or group not in DATA_STREAMS:
+            self.stats["data_stream_unknown"] += 1
+            return
+        for msg_id in DATA_STREAMS[group]:
+            if start and rate_hz > 0:
+                self._intervals[link][msg_id] = 1.0 / rate_hz
+                self._next_due[link][msg_id] = self.now_s
+            else:
+                self._intervals[link].pop(msg_id, None)
+
     def _request_message(self, msg_id: int) -> tuple[int, list[Any]]:
-        msg = self._build(msg_id)
+        msg = self.build(msg_id)
         if msg is None:
             return M.MAV_RESULT_UNSUPPORTED, []
         return M.MAV_RESULT_ACCEPTED, [msg]
@@ -311,7 +355,7 @@ class Autopilot:
         self._route_items = []
         alt = None
         land = False
-        for item in self.mission.items[self.mission.current :]:
+        for item in self.mission.items[max(self.mission.current, 1) :]:  # item 0 is home, never flown
             if item.command in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_VTOL_TAKEOFF):
                 alt = item.alt_m if alt is None else alt
             elif item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_VTOL_LAND):
@@ -362,18 +406,19 @@ class Autopilot:
         return self.mission.current
 
     # ------------------------------------------------------------------ telemetry
-    def telemetry(self, now_s: float) -> list[Any]:
+    def due(self, now_s: float, link: str) -> list[int]:
+        """The stream messages due on a link now (built once per step by the runner, however many links)."""
         out = []
-        for msg_id, interval in self._intervals.items():
-            if now_s + 1e-9 >= self._next_due.get(msg_id, 0.0):
-                self._next_due[msg_id] = max(self._next_due.get(msg_id, 0.0) + interval, now_s)
-                msg = self._build(msg_id)
-                if msg is not None:
-                    out.append(msg)
-        out += self.mission.tick(now_s)
+        next_due = self._next_due[link]
+        for msg_id, interval in self._intervals[link].items():
+            if msg_id == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
+                continue  # forwarded per sensor sweep by the runner
+            if now_s + 1e-9 >= next_due.get(msg_id, 0.0):
+                next_due[msg_id] = max(next_due.get(msg_id, 0.0) + interval, now_s)
+                out.append(msg_id)
         return out
 
-    def _build(self, msg_id: int) -> Any | None:
+    def build(self, msg_id: int) -> Any | None:
         mav, s, now = self.mav, self.vehicle.s, self.now_s
         boot_ms = int(now * 1000) & 0xFFFFFFFF
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -450,7 +495,7 @@ class Autopilot:
                 round(h[0] * 1e7), round(h[1] * 1e7), round(h[2] * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, int(now * 1e6)
             )
         if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return mav.mission_current_encode(self.mission_seq(), len(self.mission.items))
+            return mav.mission_current_encode(self.mission_seq(), max(len(self.mission.items) - 1, 0))
         if msg_id == M.MAVLINK_MSG_ID_SYSTEM_TIME:
             return mav.system_time_encode(0, boot_ms)  # no wall clock in the simulation: unix time unknown
         if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:

@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
-from uamcas_mav.mavlink.route_mission import item_message, route_mission
+from uamcas_mav.mavlink.route_mission import item_message, route_mission, stack_mission
 from uamcas_mav.mavlink.udp import UdpLink
 
 OnStep = Callable[[float, UdpLink], None]
@@ -73,7 +73,7 @@ class MissionStarter:
     acknowledges steps: the flight without UAM-CAS (``uamcas run --no-cas``) and the benchmarks."""
 
     def __init__(self, islands: Islands, route: str, url: str, start_at_s: float = 0.0) -> None:
-        self.items = route_mission(islands.geography, route)
+        self.items = stack_mission(route_mission(islands.geography, route), "ardupilot")  # item 0: home
         self.start_at_s = start_at_s
         self.sent_count = False
         self.started = False

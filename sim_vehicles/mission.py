@@ -2,6 +2,8 @@
 
 Upload: MISSION_COUNT -> MISSION_REQUEST_INT(0..n-1) <- MISSION_ITEM_INT -> MISSION_ACK.
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT; MISSION_REQUEST_INT(seq) -> MISSION_ITEM_INT.
+ArduPilot's convention: item 0 is home — whatever is uploaded there is replaced by the home
+position (frame GLOBAL, altitude AMSL), a download returns it, and it is never flown.
 Only the plain mission (mission_type 0) is stored; fence and rally plans are answered
 MAV_MISSION_UNSUPPORTED. Items are validated as they arrive: a NaN or out-of-range coordinate
 on a navigation item is rejected with the matching MAV_MISSION_INVALID_PARAM* and the upload ends.
@@ -66,6 +68,7 @@ class MissionStore:
         self._expected = 0
         self._last_rx_s = 0.0
         self._peer = (0, 0)
+        self.home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL: what item 0 becomes
         self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ upload
@@ -106,7 +109,7 @@ class MissionStore:
         return [self.mission_current()]
 
     def mission_current(self) -> mavlink.MAVLink_message:
-        return self._mav.mission_current_encode(self.current, len(self.items))
+        return self._mav.mission_current_encode(self.current, max(len(self.items) - 1, 0))  # home excluded
 
     def tick(self, now_s: float) -> list[mavlink.MAVLink_message]:
         """Abort an upload that went silent, and re-request the item it waits for once."""
@@ -164,6 +167,10 @@ class MissionStore:
 
     def _replace(self, items: list[MissionItem]) -> None:
         self.items = list(items)
+        if self.items and self.home is not None:
+            lat, lon, alt = self.home
+            self.items[0] = MissionItem(0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, (0, 0, 0, 0),
+                                        lat, lon, alt)  # fmt: skip
         self.current = 0
         self.version += 1
 

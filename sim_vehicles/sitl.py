@@ -80,6 +80,7 @@ class Sitl:
         dt_s: float = 0.05,
         lockstep_peers: tuple[str, ...] = (),
         lockstep_timeout_s: float = 10.0,
+        stock_links: tuple[str, ...] = ("cas",),
     ) -> None:
         self.islands = islands
         self.scenario = scenario
@@ -96,6 +97,9 @@ class Sitl:
         self.sensor = DetectionSensor(s, self.rng)
         self._sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
         self._endpoints = links
+        self._stock = set(stock_links)
+        for name in links:
+            self.autopilot.add_link(name, stock=name in stock_links)
         self.links: dict[str, UdpLink] = {}
         self.tick = 0
         self.truth: list[TruthSample] = []
@@ -179,20 +183,34 @@ class Sitl:
         t = self.now_s
         own = ap.vehicle.own_state()
         self.intruders.step(t - self.dt_s, self.dt_s, own.position(), own.velocity())
-        out = ap.telemetry(t)
         if self.tick % self._sense_every == 0:
             batch = self.sensor.sweep(t, self.intruders, own.position())
-            self._broadcast(
-                adsb_messages(batch, self.islands.geography.frame, self.sensor_codec.mav), self.sensor_codec
-            )
+            reports = adsb_messages(batch, self.islands.geography.frame, self.sensor_codec.mav)
+            adsb = mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE
+            to = [n for n in self.links if n not in self._stock or ap.wants(n, adsb)]
+            self._send_to(reports, self.sensor_codec, to)
             self._record_truth()
         if self.tick % round(1.0 / self.dt_s) == 0:
             hb = self.sensor_codec.mav.heartbeat_encode(
                 mavlink.MAV_TYPE_ADSB, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
             )
             self._broadcast([hb], self.sensor_codec)
-        self._broadcast(out, self.ap_codec)
+        self._telemetry(t)
+        self._broadcast(ap.mission.tick(t), self.ap_codec)
         self.stats.steps += 1
+
+    def _telemetry(self, t: float) -> None:
+        """Each link's due streams; a message due on several links is built and encoded once."""
+        ap = self.autopilot
+        encoded: dict[int, bytes | None] = {}
+        for name, link in self.links.items():
+            for msg_id in ap.due(t, name):
+                if msg_id not in encoded:
+                    msg = ap.build(msg_id)
+                    encoded[msg_id] = None if msg is None else self.ap_codec.encode(msg)
+                data = encoded[msg_id]
+                if data is not None:
+                    link.send_bytes(data)
 
     def _timesync(self, msg: Any, link: UdpLink) -> None:
         if msg.tc1 == 0:  # a request: answer it, as an autopilot does
@@ -216,10 +234,13 @@ class Sitl:
         )
 
     def _broadcast(self, msgs: list[Any], codec: Codec) -> None:
+        self._send_to(msgs, codec, list(self.links))
+
+    def _send_to(self, msgs: list[Any], codec: Codec, names: list[str]) -> None:
         for m in msgs:
             data = codec.encode(m)
-            for link in self.links.values():
-                link.send_bytes(data)
+            for name in names:
+                self.links[name].send_bytes(data)
 
     def _on_message(self, msg: Any, link: UdpLink) -> None:
         if msg.get_type() == "TIMESYNC":
@@ -229,7 +250,7 @@ class Sitl:
         target_comp = getattr(msg, "target_component", 0)
         for_us = target_sys in (0, SYSTEM) and target_comp in (0, AUTOPILOT_COMPONENT)
         if for_us:
-            for reply in self.autopilot.handle(msg, self.now_s):
+            for reply in self.autopilot.handle(msg, self.now_s, link.name):
                 link.send_bytes(self.ap_codec.encode(reply))
         if target_sys == SYSTEM and target_comp == AUTOPILOT_COMPONENT:
             return  # addressed to the autopilot alone: consumed

@@ -69,8 +69,9 @@ def test_px4_offboard_streams_a_setpoint_before_switching(islands, own) -> None:
     assert cmds[1].mode == OFFBOARD and h.mode_name(OFFBOARD) == "OFFBOARD"
     assert [m.get_type() for m in h.periodic(own)] == ["SET_POSITION_TARGET_GLOBAL_INT"]
     resume = [roundtrip(c.msg) for c in h.commands(ResumeRoute(0.0, None, "clear"), own)]
-    assert resume[0].command == M.MAV_CMD_DO_SET_MISSION_CURRENT and resume[0].param1 == 4
-    assert (int(resume[1].param2), int(resume[1].param3)) == (4, 4) and h.mode_name(MISSION) == "MISSION"
+    # PX4 answers DO_SET_MISSION_CURRENT UNSUPPORTED: the resume is AUTO.MISSION alone (it continues its item)
+    assert [r.command for r in resume] == [M.MAV_CMD_DO_SET_MODE]
+    assert (int(resume[0].param2), int(resume[0].param3)) == (4, 4) and h.mode_name(MISSION) == "MISSION"
     assert h.periodic(own) == []  # back on the mission: the stream stops
 
 

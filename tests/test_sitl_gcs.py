@@ -203,4 +203,4 @@ def test_guided_position_target_and_mission_set_current(gcs) -> None:
         )
     assert recv(gcs, "MISSION_ACK").type == M.MAV_MISSION_ACCEPTED
     gcs.mav.mission_set_current_send(1, 1, 2)
-    assert recv(gcs, "MISSION_CURRENT", cond=lambda m: m.seq == 2).total == 3
+    assert recv(gcs, "MISSION_CURRENT", cond=lambda m: m.seq == 2).total == 2  # home (item 0) excluded, as ArduPilot

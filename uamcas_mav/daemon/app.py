@@ -21,21 +21,27 @@ import logging
 import math
 import time
 from collections import Counter
+from contextlib import AsyncExitStack
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import AlertLevel, Continue, DepartOnRoute, DivertTo, Manoeuvre, Postpone
+from uamcas_mav.daemon import limits
 from uamcas_mav.daemon.authority import Authority
 from uamcas_mav.daemon.clock import AutopilotClock
 from uamcas_mav.daemon.confirm import CommandTracker, Outcome
+from uamcas_mav.daemon.flight import FlightPhase, FlightPhases
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
+from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.stacks import StackHandler, handler_for
+from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
 from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
 from uamcas_mav.islands import Islands
@@ -43,7 +49,7 @@ from uamcas_mav.islands.configurations import WARNING
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
-from uamcas_mav.mavlink.route_mission import route_mission
+from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mqtt.publisher import MqttPublisher
 
 M = mavlink
@@ -57,9 +63,11 @@ SEVERITY = {
     AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
 }
 ARRIVED_M = 30.0
-AIRBORNE_M = 10.0  # above V1: a vehicle found armed and this high is flying (restart mid-flight)
+OWN_STATE_TIMEOUT_S = 3.0  # no GLOBAL_POSITION_INT for this long: the CAS is degraded, and says so
+READY_WAIT_S = 120.0  # the longest the departure waits for the autopilot's pre-arm checks before arming
 SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
 MISSION_START = "mission start"  # arming and starting the cleared route: confirmed like a manoeuvre
+F = FlightPhase
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
@@ -76,6 +84,7 @@ class Daemon:
         lockstep: bool = False,
         mqtt_url: str | None = None,
         vehicle_id: str = "sys1",
+        traffic: Endpoint | None = None,
     ) -> None:
         self.islands = islands
         self.configuration = configuration
@@ -83,11 +92,18 @@ class Daemon:
         self.frame = geo.frame
         self.codec = Codec(1, COMPONENT)
         self.master = master
+        self.traffic_endpoint = traffic
         self.lockstep = lockstep
         self.engine = AirborneEngine(islands, configuration)
         self.departure = DepartureCheck(islands, departure_s, routes) if departure_s is not None else None
-        self.own = OwnTracker(geo.frame)
+        ground = [(x, y, v.elevation_amsl_m - geo.frame.origin_alt_amsl_m)
+                  for (x, y), v in zip(geo.vertiport_xy_m, geo.vertiports.values(), strict=True)]  # fmt: skip
+        self.own = OwnTracker(geo.frame, vertiports_m=np.array(ground))
         self.tracks = TrackCollector(geo.frame)
+        self.flight = FlightPhases()
+        self.streams = StreamManager(self.codec.mav)
+        self.params = ParamReader(self.codec.mav)
+        self.autopilot_system: int | None = None  # locked at the autopilot's first HEARTBEAT
         self.clock = AutopilotClock()
         self.watch = LinkWatch()
         self.confirm = CommandTracker()
@@ -102,8 +118,16 @@ class Daemon:
             else None
         )
         self.link: Link | None = None
+        self.traffic_link: Link | None = None
         self._outbox: list[Any] = []
-        self._acquired = False  # the first own state has been judged: on the ground, or flying already
+        self._lockstep_t_s = 0.0
+        self._limits_checked = False
+        self._degraded = False
+        self._streams_live: dict[str, bool] = {}
+        self._start_pending_since: float | None = None  # route uploaded: arm and start once ready
+        self._mission_total: int | None = None  # MISSION_CURRENT.total as last seen (a change: new mission)
+        self._mission_id = 0
+        self._said_not_mission = False
         self._diverting: DivertTo | None = None
         self._landing_commanded = False
         self._mission_started = False
@@ -119,11 +143,16 @@ class Daemon:
     async def run(self) -> None:
         tasks: list[asyncio.Task[None]] = []
         try:
-            async with open_link(self.master, self.codec, self._on_message, "master") as link:
+            async with AsyncExitStack() as stack:
+                link = await stack.enter_async_context(open_link(self.master, self.codec, self._on_message, "master"))
                 self.link = link
                 if self.tlog is not None:
                     link.tap = self.tlog.write
                 link.on_burst = self._burst
+                if self.traffic_endpoint is not None:
+                    traffic = open_link(self.traffic_endpoint, Codec(1, COMPONENT), self._on_traffic, "traffic")
+                    self.traffic_link = await stack.enter_async_context(traffic)
+                    traffic.on_burst = self._burst
                 _log.info("%s %s (%s)", LISTENING, self.master, "lockstep" if self.lockstep else "free-running")
                 tasks.append(asyncio.create_task(self._housekeeping(), name="housekeeping"))
                 if self.mqtt is not None:
@@ -157,6 +186,12 @@ class Daemon:
             "own_state_rejected": self.own.rejected,
             "codec": dict(self.codec.errors),
             "link": dict(link.stats) if link is not None else {},
+            "traffic_link": dict(self.traffic_link.stats) if self.traffic_link is not None else {},
+            "streams": self.streams.report(self._timer()),
+            "stream_requests": dict(self.streams.stats),
+            "params": {"values": self.params.values, "absent": sorted(self.params.absent)},
+            "flight_phase": self.flight.phase.value,
+            "flights": self.flight.flights,
             "commands": dict(self.confirm.stats),
             "mission": dict(self.missions.stats),
             "mqtt": {**self.mqtt.stats, **self.mqtt.outbox.stats} if self.mqtt else {},
@@ -172,6 +207,9 @@ class Daemon:
                 self._heartbeat_out()
             if self.watch.poll(now):
                 self._link_lost()
+            if not self.lockstep:
+                self._check_own_state()
+                self._flush()
             if not self.lockstep and self.watch.up:
                 self._want_step()
                 self._burst()
@@ -213,12 +251,16 @@ class Daemon:
 
     # ------------------------------------------------------------------ input
     def _on_message(self, msg: Any, link: Link) -> None:
-        if msg.get_srcSystem() != 1:
+        t = msg.get_type()
+        if self.autopilot_system is None and t != "HEARTBEAT":
+            self.stats["before_autopilot"] += 1
+            return
+        if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
             self.stats["other_system"] += 1
             return
-        t = msg.get_type()
+        self.streams.seen(msg.get_msgId(), self._timer())
         if t == "ADSB_VEHICLE":
-            self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0)
+            self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "autopilot")
             self._want_step()
         elif t == "GLOBAL_POSITION_INT":
             self.own.update(msg)
@@ -230,6 +272,7 @@ class Daemon:
                 self._autopilot_heartbeat(msg)
         elif t == "TIMESYNC":
             if self.lockstep and msg.tc1 == 0 and msg.get_srcComponent() == 1:
+                self._lockstep_t_s = msg.ts1 / 1e9
                 self.step(msg.ts1 / 1e9)
                 self._flush()
                 link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
@@ -241,35 +284,70 @@ class Daemon:
             self._flush_free()
         elif t == "COMMAND_ACK":
             if msg.target_component in (0, COMPONENT):
-                self._outcome(self.confirm.on_ack(int(msg.command), int(msg.result), self._timer()))
+                ours, out = self.streams.on_ack(int(msg.command), int(msg.result), self._timer())
+                for r in out:
+                    self._send(r)
+                if not ours:
+                    self._outcome(self.confirm.on_ack(int(msg.command), int(msg.result), self._timer()))
+                self._flush_free()
+        elif t == "PARAM_VALUE":
+            if self.params.on_value(msg):
+                self._check_limits()
                 self._flush_free()
         else:
             self.own.update(msg)
+
+    def _on_traffic(self, msg: Any, link: Link) -> None:
+        """The second input (``--traffic``): a detection sensor wired to the companion directly."""
+        if msg.get_type() != "ADSB_VEHICLE":
+            self.stats["traffic_ignored"] += 1
+            return
+        self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "traffic")
+        self._want_step()
 
     def _now(self) -> float:
         return self.clock.t_s if self.clock.valid else 0.0
 
     def _timer(self) -> float:
-        """The clock of command and mission time-outs: sim time in lockstep (a run repeats exactly),
-        else monotonic time — a round trip takes wall time whatever the autopilot's speed-up."""
-        return self._now() if self.lockstep else time.monotonic()
+        """The clock of command, stream and mission time-outs: sim time in lockstep (a run repeats
+        exactly), else monotonic time — a round trip takes wall time whatever the autopilot's speed-up."""
+        return self._lockstep_t_s if self.lockstep else time.monotonic()
 
     def _autopilot_heartbeat(self, msg: Any) -> None:
+        if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
+            self.stats["other_autopilot"] += 1
+            return
         outage = self.watch.heard(time.monotonic())
         if self.handler is None:
-            self.handler = handler_for(
-                msg, self.codec.mav, self.frame, self.islands.configurations[self.configuration].decel_m_s2
-            )
-            self.authority = Authority(self.handler)
-            _log.info("autopilot: %s (MAV_TYPE %d)", self.handler.name, msg.type)
-            self._event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
+            self._lock_autopilot(msg)
         if outage is not None:
             self._link_restored(outage)
         self.own.update(msg)
-        if self.authority is not None and self._acquired:
-            handover = self.authority.observe(int(msg.custom_mode), self.own.armed and not self.own.landed)
+        if self.authority is not None and self.flight.in_charge:
+            handover = self.authority.observe(int(msg.custom_mode), not self.own.on_ground)
             if handover is not None:
                 self._handover(handover.commanding, handover.reason)
+
+    def _lock_autopilot(self, msg: Any) -> None:
+        """The first autopilot HEARTBEAT: its system id is the vehicle's; ask for what the daemon needs."""
+        self.autopilot_system = sysid = msg.get_srcSystem()
+        target = (sysid, msg.get_srcComponent())
+        self.codec.mav.srcSystem = sysid  # the companion is a component of the vehicle's system
+        self.handler = handler_for(
+            msg, self.codec.mav, self.frame, self.islands.configurations[self.configuration].decel_m_s2
+        )
+        self.authority = Authority(self.handler)
+        self.streams.target = self.params.target = self.missions.target = target
+        _log.info("autopilot: %s (system %d, MAV_TYPE %d)", self.handler.name, sysid, msg.type)
+        self._event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
+        self._request_streams()
+        for r in self.params.read(limits.names(self.handler.limits), self._timer()):
+            self._send(r)
+        self._flush_free()
+
+    def _request_streams(self) -> None:
+        for r in self.streams.start(self._timer()):
+            self._send(r)
 
     def _want_step(self) -> None:
         """Free-running: new input; the step runs once the link has handed over its whole burst."""
@@ -296,7 +374,8 @@ class Daemon:
         self._event(self._now(), self.engine.phase.value, "link restored", None, f"after {outage_s:.1f} s")
         self._publish("link", self._now(), {"event": "restored", "outage_s": round(outage_s, 1)})
         self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: link restored after {outage_s:.0f} s")
-        if not self.missions.items and self._acquired and self.departure is None:
+        self._request_streams()  # a reconnected port (TCP) or a rebooted radio may have forgotten them
+        if not self.missions.items and self.flight.in_charge:
             for r in self.missions.download(self._timer()):
                 self._send(r)
         self._flush_free()
@@ -306,9 +385,11 @@ class Daemon:
         self.stats["autopilot_reboots"] += 1
         self.engine = AirborneEngine(self.islands, self.configuration)
         self.confirm.cancel()
-        self._acquired = False
+        if self.flight.phase is not F.WAITING:
+            self._flight_to(F.WAITING, "autopilot rebooted")
         self._event(self._now(), "clear", "autopilot rebooted", None, "engine restarted on the new clock")
         self._publish("link", self._now(), {"event": "reboot", "outage_s": None})
+        self._request_streams()
 
     def _handover(self, commanding: bool, reason: str) -> None:
         now = self._now()
@@ -336,15 +417,23 @@ class Daemon:
         if note:
             self._event(now_s, self.engine.phase.value, "mission transfer failed", None, note)
             self._statustext(M.MAV_SEVERITY_ERROR, f"UAM-CAS: {note}")
+        for r in self.streams.poll(self._timer()) + self.params.poll(self._timer()):
+            self._send(r)
+        if not self._limits_checked and self.handler is not None and self.params.done:
+            self._check_limits()
+        if self.lockstep:
+            self._check_own_state()
         batch = self.tracks.take()
-        if not self._acquired and not self._acquire(now_s):
+        if self.flight.phase is F.WAITING and not self._acquire(now_s):
             return
         self._update_resume_course()
-        if self.departure is not None and not self.departure.done:
+        self._flight_edges(now_s)
+        if self.flight.phase is F.DEPARTURE and self.departure is not None and not self.departure.done:
             decision = self.departure.step(now_s, batch)
             if decision is not None:
                 self._ground(decision.decision, now_s)
             return
+        self._start_when_ready(now_s)
         own = self.own.state()
         if not math.isfinite(own.t_s) or own.t_s > now_s:
             return
@@ -355,15 +444,21 @@ class Daemon:
         self._divert_landing(now_s)
         self._periodic(now_s, result)
 
+    # ------------------------------------------------------------------ flights
+    def _flight_to(self, target: FlightPhase, reason: str) -> None:
+        ch = self.flight.to(target, reason)
+        label = f"flight {ch.source.value} -> {ch.target.value}"
+        self._event(self._now(), self.engine.phase.value, label, None, reason)
+        self._publish("flight_phase", self._now(), {"from": ch.source.value, "to": ch.target.value, "reason": reason})
+
     def _acquire(self, now_s: float) -> bool:
-        """Judge the first full own state: waiting at V1 for a departure, or already flying."""
+        """Judge the first full own state: already flying, a departure of the daemon's own, or watching."""
         if self.handler is None or not math.isfinite(self.own.z_m):
             return False
-        self._acquired = True
-        flying = self.own.armed and self.own.z_m > AIRBORNE_M
-        if flying:
+        if not self.own.on_ground:
             self.departure = None
             self._mission_started = True
+            self._flight_to(F.AIRBORNE, "found flying")
             self._event(
                 now_s,
                 self.engine.phase.value,
@@ -372,9 +467,118 @@ class Daemon:
                 f"mode {self.handler.mode_name(self.own.mode)}, altitude {self.own.z_m:.0f} m above V1",
             )
             self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: started in flight, reading the mission")
-            for r in self.missions.download(self._timer()):
-                self._send(r)
+            self._download_mission()
+        elif self.departure is not None and not self._mission_started:
+            self._flight_to(F.DEPARTURE, f"departure check at t={self.departure.next_check_s or 0:.0f} s")
+        else:
+            self._watch(f"no departure of its own: a flight started in {self.handler.mode_name(self.handler.auto)} "
+                        "is acquired at take-off")  # fmt: skip
         return True
+
+    def _watch(self, reason: str) -> None:
+        self._flight_to(F.WATCHING, reason)
+        self._statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: watching for a flight in the mission mode")
+
+    def _download_mission(self) -> None:
+        for r in self.missions.download(self._timer()):
+            self._send(r)
+
+    def _flight_edges(self, now_s: float) -> None:
+        """Take-off and touch-down, by the one airborne judgement (``OwnTracker.on_ground``)."""
+        assert self.handler is not None
+        phase, on_ground, in_mission = self.flight.phase, self.own.on_ground, self.own.mode == self.handler.auto
+        if phase is F.DEPARTURE and not on_ground:
+            self._flight_to(F.AIRBORNE, "took off on the cleared route")
+        elif phase in (F.WATCHING, F.LANDED) and not on_ground:
+            if not in_mission:
+                if not self._said_not_mission:
+                    self._said_not_mission = True
+                    self._event(now_s, self.engine.phase.value, "not acquired", None,
+                                f"airborne in {self.handler.mode_name(self.own.mode)}, not the mission")  # fmt: skip
+                return
+            self.engine = AirborneEngine(self.islands, self.configuration)  # a new flight
+            self.authority = Authority(self.handler)
+            self._diverting, self._landing_commanded, self._said_not_mission = None, False, False
+            self._flight_to(F.AIRBORNE, "flight acquired")
+            mode = self.handler.mode_name(self.own.mode)
+            self._event(now_s, self.engine.phase.value, "flight acquired", None, f"airborne in {mode}")
+            self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: flight acquired, reading the mission")
+            self._download_mission()
+        elif phase is F.AIRBORNE and on_ground:
+            self._flight_to(F.LANDED, "touched down" if self.own.armed else "landed and disarmed")
+            self.departure = None
+            self.confirm.cancel()
+        if phase is not F.WAITING:
+            self._mission_changes(now_s)
+
+    def _mission_changes(self, now_s: float) -> None:
+        """A mission replaced by the GCS (MISSION_CURRENT's total or mission_id changes): read it again."""
+        total, mid = self.own.mission_total, self.own.mission_id
+        if total is None and not mid:
+            return
+        changed = (self._mission_total is not None and total != self._mission_total) or (
+            self._mission_id and mid != self._mission_id
+        )
+        self._mission_total, self._mission_id = total, mid
+        if changed and self.missions.state not in ("uploading", "downloading"):
+            self._event(now_s, self.engine.phase.value, "mission changed", None, f"{total} items: reading it again")
+            self._download_mission()
+
+    def _start_when_ready(self, now_s: float) -> None:
+        """Arm and start the uploaded route once the autopilot's pre-arm checks pass (or after READY_WAIT_S:
+        then a refused ARM is escalated like any command)."""
+        since = self._start_pending_since
+        if since is None or self.handler is None:
+            return
+        ready = self.own.prearm_ok is not False
+        if not ready and self._timer() - since < READY_WAIT_S:
+            return
+        self._start_pending_since = None
+        start = [
+            self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+            self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
+        ]
+        for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, now_s):
+            self._send(msg)
+
+    # ------------------------------------------------------------------ health
+    def _check_own_state(self) -> None:
+        """No own state for OWN_STATE_TIMEOUT_S: the CAS cannot judge anything, and says so (never silent)."""
+        if self.handler is None:
+            return
+        now = self._timer()
+        age = self.streams.age_s(OWN_STATE, now)
+        if age is None and self.streams.started_s is not None:
+            age = now - self.streams.started_s  # asked for, never came
+        degraded = self.watch.up and age is not None and age > OWN_STATE_TIMEOUT_S
+        if degraded != self._degraded:
+            self._degraded = degraded
+            text = "degraded: no own state for 3 s" if degraded else "own state restored"
+            self._event(self._now(), self.engine.phase.value, text, None, "GLOBAL_POSITION_INT")
+            self._statustext(M.MAV_SEVERITY_ERROR if degraded else M.MAV_SEVERITY_NOTICE, f"UAM-CAS {text}")
+            if degraded:
+                self._publish("alert", self._now(), {"level": "DEGRADED", "reason": text, "track": None})
+        live = self.streams.live(now)
+        if live != self._streams_live:
+            self._streams_live = live
+            _log.info("streams live: %s", ", ".join(k for k, v in live.items() if v) or "none")
+            self._publish("streams", self._now(), {"live": live, "own_state": "degraded" if degraded else "ok"})
+
+    def _check_limits(self) -> None:
+        if self._limits_checked or self.handler is None or not self.params.done:
+            return
+        self._limits_checked = True
+        config = self.islands.configurations[self.configuration]
+        findings = limits.check(self.handler.limits, self.params.values, config)
+        for f in findings:
+            self._event(self._now(), self.engine.phase.value, "vehicle limit", None, f.describe(),
+                        short=f.short)  # fmt: skip
+            if f.short:
+                sign = ">" if f.quantity == "cruise_m_s" else "<"
+                what = f.quantity.removesuffix("_m_s")
+                self._statustext(M.MAV_SEVERITY_WARNING,
+                                 f"UAM-CAS: {what} {f.stack_value:.1f}{sign}{f.assumed:.1f} m/s {f.param}")  # fmt: skip
+        self._publish("limits", self._now(), {"findings": [dataclasses.asdict(f) for f in findings]})
 
     def _ground(self, decision: Manoeuvre, now_s: float) -> None:
         extra = (
@@ -391,20 +595,19 @@ class Daemon:
              "ground_delay_s": extra.get("ground_delay_s")},
         )  # fmt: skip
         if isinstance(decision, DepartOnRoute):
-            for r in self.missions.upload(route_mission(self.islands.geography, decision.route), self._timer()):
+            assert self.handler is not None
+            items = stack_mission(route_mission(self.islands.geography, decision.route), self.handler.convention)
+            for r in self.missions.upload(items, self._timer()):
                 self._send(r)
         elif isinstance(decision, Postpone):
             self._statustext(M.MAV_SEVERITY_WARNING, "UAM-CAS: flight postponed, activity has not cleared")
+            self._watch("flight postponed")
 
     def _mission_done(self, done: str | None) -> None:
         if done == "uploaded" and not self._mission_started and self.handler is not None:
             self._mission_started = True
-            start = [
-                self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-                self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
-            ]
-            for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now()):
-                self._send(msg)
+            self._mission_total = None  # our own upload: the next MISSION_CURRENT is the new baseline
+            self._start_pending_since = self._timer()
         elif done == "downloaded":
             self._event(self._now(), self.engine.phase.value, "mission read", None, f"{len(self.missions.items)} items")
 
@@ -415,6 +618,11 @@ class Daemon:
             self._event(now_s, phase, label, m.track_id, m.reason, status="executed")
             return
         assert self.handler is not None and self.authority is not None
+        if not self.flight.in_charge:
+            self.stats["not_in_charge"] += 1
+            self._event(now_s, phase, label, m.track_id, f"no flight acquired ({self.flight.phase.value})",
+                        status="advisory")  # fmt: skip
+            return
         if not self.authority.may_command:
             self.stats["advisory_only"] += 1
             self._event(now_s, phase, label, m.track_id, self.authority.reason, status="advisory")
@@ -503,7 +711,8 @@ class Daemon:
 
     def _periodic(self, now_s: float, result: StepResult) -> None:
         assert self.handler is not None
-        if now_s - self._last_setpoint_s >= SETPOINT_PERIOD_S and self.authority and self.authority.may_command:
+        may = self.authority is not None and self.authority.may_command and self.flight.in_charge
+        if now_s - self._last_setpoint_s >= SETPOINT_PERIOD_S and may:
             for msg in self.handler.periodic(self.own):
                 self._send(msg)
             self._last_setpoint_s = now_s
@@ -514,7 +723,7 @@ class Daemon:
             self._publish(
                 "state", now_s, {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "ve_m_s": o.ve, "vn_m_s": o.vn,
                                  "vu_m_s": o.vu, "mode": self.handler.mode_name(o.mode), "armed": o.armed,
-                                 "landed": o.landed, "phase": result.phase.value, "mission_seq": o.mission_seq},
+                                 "landed": o.on_ground, "phase": result.phase.value, "mission_seq": o.mission_seq},
             )  # fmt: skip
             self._publish(
                 "tracks", now_s, {"live": result.live_tracks, "driving": result.driving_track,

@@ -25,6 +25,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="the autopilot link, pymavlink or MAVSDK spelling: udpin:0.0.0.0:14541, udpin://0.0.0.0:14541, "
         "udpout:HOST:PORT, tcp:127.0.0.1:5760, /dev/ttyUSB0,57600, serial:///dev/ttyUSB0:57600",
     )
+    p.add_argument(
+        "--traffic",
+        default=None,
+        metavar="URL",
+        help="a second MAVLink input carrying ADSB_VEHICLE (a detection sensor on its own port, e.g. "
+        "udpin:0.0.0.0:14560); de-duplicated with the autopilot's forwarded traffic by ICAO address",
+    )
     p.add_argument("--config", choices=CONFIGURATION_NAMES, required=True)
     p.add_argument("--mqtt", default=None, metavar="URL", help="publish events to this broker, mqtt://HOST:PORT")
     p.add_argument("--vehicle-id", default="sys1", help="this vehicle's name in the MQTT topic tree")
@@ -66,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep=args.lockstep,
         mqtt_url=args.mqtt,
         vehicle_id=args.vehicle_id,
+        traffic=parse_endpoint(args.traffic) if args.traffic else None,
     )
 
     async def main() -> None:

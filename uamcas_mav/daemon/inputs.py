@@ -6,6 +6,11 @@ altitude above the take-off vertiport's elevation. Own state comes from GLOBAL_P
 moves; tracks come from ADSB_VEHICLE ``altitude`` when ``altitude_type`` is GEOMETRIC (WGS84,
 treated as AMSL to within the local geoid undulation, constant over the mission area), and a
 barometric (pressure) altitude is accepted only as AMSL on the standard atmosphere (counted).
+
+Airborne or not (``OwnTracker.on_ground``), from what the stack offers: EXTENDED_SYS_STATE's
+landed state where it comes (ArduPilot sends it only on request, PX4 unasked); otherwise
+disarmed = on the ground, and armed = airborne once more than ``AIRBORNE_HEIGHT_M`` above the
+nearest vertiport or climbing / sinking faster than ``AIRBORNE_VS_M_S``.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.geo.frame import Frame
 
 CLASS_OF_PREFIX = {"DRN": 1, "BRD": 2, "UNK": 0}
+AIRBORNE_HEIGHT_M = 5.0  # above the nearest vertiport's ground
+AIRBORNE_VS_M_S = 1.0
 
 
 def class_code(msg: Any) -> int:
@@ -37,6 +44,9 @@ class OwnTracker:
     """The latest own state as the autopilot reports it."""
 
     frame: Frame
+    #: (n, 3) vertiport positions in the frame (z: ground height above V1): heights are judged above
+    #: the nearest one, since V2 lies 71 m above V1
+    vertiports_m: np.ndarray | None = None
     t_s: float = math.nan
     x_m: float = math.nan
     y_m: float = math.nan
@@ -47,8 +57,11 @@ class OwnTracker:
     heading_rad: float = math.nan
     mode: int = -1
     armed: bool = False
-    landed: bool = True
+    landed_state: int | None = None  # EXTENDED_SYS_STATE, when the stack sends it
     mission_seq: int = 0
+    mission_total: int | None = None  # MISSION_CURRENT.total (MAVLink 2 extension), when sent
+    mission_id: int = 0  # MISSION_CURRENT.mission_id: changes with every new mission (0: not sent)
+    prearm_ok: bool | None = None  # SYS_STATUS pre-arm check bit, where the stack reports it
     resume_course_rad: float | None = None
 
     yaw_rad: float = math.nan  # ATTITUDE: the heading's fallback
@@ -72,10 +85,40 @@ class OwnTracker:
         elif t == "HEARTBEAT":
             self.mode = int(msg.custom_mode)
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif t == "SYS_STATUS":
+            bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            present = msg.onboard_control_sensors_present & bit
+            self.prearm_ok = bool(msg.onboard_control_sensors_health & bit) if present else None
         elif t == "EXTENDED_SYS_STATE":
-            self.landed = msg.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+            known = msg.landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED
+            self.landed_state = int(msg.landed_state) if known else None
         elif t == "MISSION_CURRENT":
             self.mission_seq = int(msg.seq)
+            total = getattr(msg, "total", 0)
+            self.mission_total = int(total) if total not in (0, 65535) else self.mission_total
+            self.mission_id = int(getattr(msg, "mission_id", 0) or 0)
+
+    def height_above_ground_m(self) -> float:
+        if self.vertiports_m is None or len(self.vertiports_m) == 0:
+            return self.z_m
+        d = np.hypot(self.vertiports_m[:, 0] - self.x_m, self.vertiports_m[:, 1] - self.y_m)
+        return self.z_m - float(self.vertiports_m[int(np.argmin(d)), 2])
+
+    @property
+    def on_ground(self) -> bool:
+        """The one judgement of airborne or not (module docstring)."""
+        if not self.armed:
+            return True
+        if self.landed_state is not None:
+            return self.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+        if not math.isfinite(self.z_m):
+            return True
+        climbing = math.isfinite(self.vu) and abs(self.vu) > AIRBORNE_VS_M_S
+        return self.height_above_ground_m() <= AIRBORNE_HEIGHT_M and not climbing
+
+    @property
+    def landed(self) -> bool:
+        return self.on_ground
 
     def state(self) -> OwnState:
         return OwnState(
@@ -87,7 +130,7 @@ class OwnTracker:
             self.vn,
             self.vu,
             self.heading_rad,
-            self.landed,
+            self.on_ground,
             self.resume_course_rad,
         )
 
@@ -100,7 +143,10 @@ class TrackCollector:
         self._rows: list[tuple[float, ...]] = []
         self.stats: Counter[str] = Counter()
 
-    def add(self, msg: Any, t_s: float) -> None:
+    def add(self, msg: Any, t_s: float, source: str = "autopilot") -> None:
+        """One report; ``source`` (the autopilot's forwarded traffic, or ``--traffic``) is counted. The
+        same ICAO address from both sources is one track: the engine keeps the newest observation."""
+        self.stats[f"from_{source}"] += 1
         if msg.altitude_type != mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC:
             self.stats["pressure_altitude"] += 1
         if not msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:

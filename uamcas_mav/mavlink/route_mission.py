@@ -5,11 +5,13 @@ which is home, so MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)."""
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.islands.geography import Geography
+
+Convention = Literal["ardupilot", "ardupilot_vtol", "px4"]
 
 
 class RouteItem(NamedTuple):
@@ -29,6 +31,24 @@ def route_mission(geography: Geography, route: str) -> list[RouteItem]:
     ]
     items.append(RouteItem(mavlink.MAV_CMD_NAV_LAND, r.lat_deg[-1], r.lon_deg[-1], 0.0))
     return items
+
+
+def stack_mission(items: list[RouteItem], convention: Convention) -> list[RouteItem]:
+    """The route in a flight stack's mission convention.
+
+    ArduPilot: item 0 is home — overwritten by the autopilot with its home position and never flown —
+    so the route starts at item 1; a QuadPlane takes off and lands with NAV_VTOL_TAKEOFF /
+    NAV_VTOL_LAND (a plain NAV_TAKEOFF would be a fixed-wing take-off). PX4: no home item, the
+    take-off is item 0 (its feasibility check refuses a mission whose first item is a waypoint at 0 m).
+    """
+    if convention == "px4":
+        return list(items)
+    if convention == "ardupilot_vtol":
+        swap = {mavlink.MAV_CMD_NAV_TAKEOFF: mavlink.MAV_CMD_NAV_VTOL_TAKEOFF,
+                mavlink.MAV_CMD_NAV_LAND: mavlink.MAV_CMD_NAV_VTOL_LAND}  # fmt: skip
+        items = [i._replace(command=swap.get(i.command, i.command)) for i in items]
+    home = RouteItem(mavlink.MAV_CMD_NAV_WAYPOINT, items[0].lat_deg, items[0].lon_deg, 0.0)
+    return [home, *items]
 
 
 def item_message(mav: Any, seq: int, item: RouteItem, target: tuple[int, int] = (1, 1)) -> Any:

@@ -13,6 +13,9 @@ departure      1     no      ``{"decision", "route", "ground_delay_s", "reason"}
 link           1     no      ``{"event": "lost" | "restored" | "reboot", "outage_s"}``
 authority      1     no      ``{"commanding", "reason"}``
 flight         1     no      per-flight metrics at touch-down
+flight_phase   1     no      ``{"from", "to", "reason"}`` (waiting, departure, watching, airborne, landed)
+streams        1     no      ``{"live": {message: bool}, "own_state": "ok" | "degraded"}`` on a change
+limits         1     no      ``{"findings": [{"quantity", "param", "stack_value", "assumed", "short"}]}``
 state          0     no      own state, 1 Hz (latest wins: not kept while the broker is away)
 tracks         0     no      track summary, 1 Hz (latest wins)
 =============  ====  ======  ================================================================
@@ -26,7 +29,8 @@ from __future__ import annotations
 
 SCHEMA_VERSION = 1
 ROOT = "uamcas/v1"
-QOS1_KINDS = frozenset({"status", "alert", "manoeuvre", "phase", "departure", "link", "authority", "flight"})
+QOS1_KINDS = frozenset({"status", "alert", "manoeuvre", "phase", "departure", "link", "authority", "flight",
+                        "flight_phase", "streams", "limits"})
 QOS0_KINDS = frozenset({"state", "tracks"})
 KINDS = QOS1_KINDS | QOS0_KINDS
 

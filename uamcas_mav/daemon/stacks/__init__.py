@@ -16,6 +16,7 @@ __all__ = ["ArduPilotHandler", "Command", "Px4Handler", "StackHandler", "handler
 
 def handler_for(heartbeat: Any, mav: Any, frame: Frame, decel_m_s2: float) -> StackHandler:
     """ArduPilot (Copter or Plane/QuadPlane by MAV_TYPE, which the built-in SITL emulates) or PX4."""
+    target = (heartbeat.get_srcSystem(), heartbeat.get_srcComponent())
     if heartbeat.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-        return Px4Handler(mav, frame, decel_m_s2)
-    return ArduPilotHandler(mav, frame, int(heartbeat.type), decel_m_s2)
+        return Px4Handler(mav, frame, decel_m_s2, target)
+    return ArduPilotHandler(mav, frame, int(heartbeat.type), decel_m_s2, target)

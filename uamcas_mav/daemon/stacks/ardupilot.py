@@ -26,6 +26,7 @@ from uamcas_mav.core.outputs import (
     TurnTo,
 )
 from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.daemon.limits import LimitParam
 from uamcas_mav.daemon.stacks.base import TURN_LEG_M, Command, command_long, reposition, stopping_point
 from uamcas_mav.geo.frame import Frame, geodesic_point
 
@@ -34,6 +35,17 @@ WINGED_TYPES = frozenset({1, 19, 20, 21, 22, 23, 24})  # FIXED_WING and the VTOL
 #: (guided, auto, land, own avoidance)
 COPTER = (4, 3, 9, 19)
 PLANE = (15, 10, 20, 14)
+COPTER_LIMITS = (
+    LimitParam("cruise_m_s", ("WPNAV_SPEED",), 0.01),
+    LimitParam("climb_m_s", ("WPNAV_SPEED_UP",), 0.01),
+    LimitParam("descent_m_s", ("WPNAV_SPEED_DN",), 0.01),
+)
+PLANE_LIMITS = (
+    LimitParam("cruise_m_s", ("AIRSPEED_CRUISE",), 1.0),
+    LimitParam("cruise_m_s", ("TRIM_ARSPD_CM",), 0.01),  # before ArduPlane 4.5
+    LimitParam("climb_m_s", ("Q_WP_SPEED_UP",), 0.01),
+    LimitParam("descent_m_s", ("Q_WP_SPEED_DN",), 0.01),
+)
 
 
 class ArduPilotHandler:
@@ -46,6 +58,8 @@ class ArduPilotHandler:
         self.plane = mav_type in WINGED_TYPES
         self.name = "ArduPlane/QuadPlane" if self.plane else "ArduCopter"
         self.guided, self.auto, self.land, self.avoid_adsb = PLANE if self.plane else COPTER
+        self.convention = "ardupilot_vtol" if self.plane else "ardupilot"
+        self.limits = PLANE_LIMITS if self.plane else COPTER_LIMITS
         self._names = mavutil.mode_mapping_bynumber(1 if self.plane else 2)
         self.target = target
 

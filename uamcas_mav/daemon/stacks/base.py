@@ -15,7 +15,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.outputs import Manoeuvre
 from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.daemon.limits import LimitParam
 from uamcas_mav.geo.frame import geodesic_point
+from uamcas_mav.mavlink.route_mission import Convention
 
 M = mavlink
 TURN_LEG_M = 20_000.0  # a heading is flown as a guided target this far along it
@@ -34,6 +36,8 @@ class StackHandler(Protocol):
     name: str
     guided: int  # the custom mode the daemon flies its manoeuvres in
     auto: int  # the mission mode
+    convention: Convention  # how a route is written as this stack's mission
+    limits: tuple[LimitParam, ...]  # the parameters that hold its speed limits
 
     def commands(self, m: Manoeuvre, own: OwnTracker) -> list[Command]: ...
     def land_here(self) -> list[Command]: ...

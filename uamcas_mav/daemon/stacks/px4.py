@@ -3,7 +3,8 @@
 PX4's custom_mode packs main mode into bits 16-23 and sub mode into bits 24-31 (pymavlink's
 ``px4_map`` and constants); DO_SET_MODE takes them as param2 / param3. The mission is AUTO
 (main 4) / MISSION (sub 4), landing AUTO / LAND (sub 6). PX4's own traffic avoidance does nothing
-in OFFBOARD, so while the daemon flies an avoidance it is the only one avoiding. Each manoeuvre
+in OFFBOARD, so while the daemon flies an avoidance it is the only one avoiding. The resume is
+AUTO.MISSION alone (PX4 continues its current item). Each manoeuvre
 becomes a position setpoint that ``periodic`` keeps streaming; the first one goes out *before*
 the mode switch, as PX4 requires.
 """
@@ -26,6 +27,7 @@ from uamcas_mav.core.outputs import (
     TurnTo,
 )
 from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.daemon.limits import LimitParam
 from uamcas_mav.daemon.stacks.ardupilot import offset_target
 from uamcas_mav.daemon.stacks.base import TURN_LEG_M, Command, command_long, stopping_point
 from uamcas_mav.geo.frame import Frame, geodesic_point
@@ -47,6 +49,12 @@ class Px4Handler:
     name = "PX4"
     guided = OFFBOARD
     auto = MISSION
+    convention = "px4"
+    limits = (
+        LimitParam("cruise_m_s", ("MPC_XY_CRUISE",), 1.0),
+        LimitParam("climb_m_s", ("MPC_Z_VEL_MAX_UP",), 1.0),
+        LimitParam("descent_m_s", ("MPC_Z_VEL_MAX_DN",), 1.0),
+    )
 
     def __init__(self, mav: Any, frame: Frame, decel_m_s2: float = 2.0, target: tuple[int, int] = (1, 1)) -> None:
         self.mav = mav
@@ -106,8 +114,10 @@ class Px4Handler:
         if isinstance(m, DivertTo):
             return self._goto(m.lat_deg, m.lon_deg, alt, yaw)
         if isinstance(m, ResumeRoute):
+            # AUTO.MISSION resumes at PX4's current item by itself; PX4 answers DO_SET_MISSION_CURRENT
+            # UNSUPPORTED, which would escalate a resume that did happen.
             self._setpoint = None
-            return [self.command_long(M.MAV_CMD_DO_SET_MISSION_CURRENT, own.mission_seq), self._mode(MISSION)]
+            return [self._mode(MISSION)]
         raise TypeError(f"not an airborne manoeuvre: {m!r}")
 
     def land_here(self) -> list[Command]:
