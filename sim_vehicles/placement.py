@@ -16,7 +16,7 @@ from sim_vehicles.trajectory import load_trajectory
 from uamcas_mav.islands import Islands
 from uamcas_mav.scenario import CsvPlacement, Encounter, Scenario
 
-_DIRECTION_OFFSET_RAD = {"head-on": math.pi, "right": -math.pi / 2, "left": math.pi / 2, "same-direction": 0.0}
+DIRECTION_OFFSET_RAD = {"head-on": math.pi, "right": -math.pi / 2, "left": math.pi / 2, "same-direction": 0.0}
 
 
 def build_ownship(islands: Islands, route: str, configuration: str) -> Ownship:
@@ -60,7 +60,7 @@ def intruder_specs(islands: Islands, scenario: Scenario, configuration: str, dep
             lx, ly, _ = geo.frame.to_local(lat, lon, 0.0)
             k = int(np.argmin(np.hypot(samples[:, 1] - lx, samples[:, 2] - ly)))
             meet_s = departure_s + float(samples[k, 0])
-            icourse = course + _DIRECTION_OFFSET_RAD[p.direction]
+            icourse = course + DIRECTION_OFFSET_RAD[p.direction]
             right = np.array([math.cos(course), -math.sin(course)])
             meet = np.array([float(lx), float(ly)]) + right * p.miss_m
             vel = np.array([math.sin(icourse), math.cos(icourse)]) * p.speed_m_s

@@ -29,7 +29,7 @@ from tests.daemon_harness import (
 )
 from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.codec import Codec
-from uamcas_mav.mavlink.route_mission import route_mission
+from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 
 SPEEDUP = 40.0
 CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, lands at V2
@@ -219,8 +219,8 @@ def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
     actions = [e["action"] for e in ev]
     assert "re-acquired in flight" in actions and "mission read" in actions, actions
     read = next(e for e in ev if e["action"] == "mission read")
-    uploaded = route_mission(load_islands().geography, "route1")
-    assert read["detail"] == f"{len(uploaded)} items"  # the route the first daemon uploaded
+    uploaded = stack_mission(route_mission(load_islands().geography, "route1"), "ardupilot_vtol")
+    assert read["detail"] == f"{len(uploaded)} items"  # the route the first daemon uploaded, home item 0 included
     assert stats(second)["link"].get("handler_errors", 0) == 0
     done = executed(second)
     assert done[0].startswith("TurnTo") and done[-1] == "ResumeRoute", done

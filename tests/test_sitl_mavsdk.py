@@ -21,9 +21,15 @@ CRUISE_M = 304.8
 
 
 def route_items(route) -> list[MissionItem]:
+    """ArduPilot's convention, as a user writes it with MissionRaw: item 0 is home (a waypoint at 0 m, which
+    the autopilot replaces with its home and never flies), item 1 the take-off to 1,000 ft, then the route."""
+    home = MissionItem(
+        0, FRAME_REL, NAV_WAYPOINT, 0, 1, 0, 0, 0, math.nan,
+        round(route.lat_deg[0] * 1e7), round(route.lon_deg[0] * 1e7), 0.0, 0,
+    )  # fmt: skip
     items = [
         MissionItem(
-            0,
+            1,
             FRAME_REL,
             NAV_TAKEOFF,
             1,
@@ -42,7 +48,7 @@ def route_items(route) -> list[MissionItem]:
         cmd = NAV_LAND if k == len(route.lat_deg) - 1 else NAV_WAYPOINT
         items.append(
             MissionItem(
-                k,
+                k + 1,
                 FRAME_REL,
                 cmd,
                 0,
@@ -57,7 +63,7 @@ def route_items(route) -> list[MissionItem]:
                 0,
             )
         )
-    return items
+    return [home, *items]
 
 
 async def wait_for(get, cond, timeout_s: float, what: str):
@@ -104,7 +110,9 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             items = route_items(route)
             await mission.upload_mission(items)
             downloaded = await mission.download_mission()
-            assert [(i.command, i.x, i.y) for i in downloaded] == [(i.command, i.x, i.y) for i in items]
+            assert [(i.command, i.x, i.y) for i in downloaded[1:]] == [(i.command, i.x, i.y) for i in items[1:]]
+            home = downloaded[0]  # replaced by the home position, absolute altitude, as ArduPilot does
+            assert (home.command, home.frame) == (NAV_WAYPOINT, 0) and home.z == pytest.approx(v1.elevation_amsl_m)
 
             await action.arm()
             await mission.start_mission()

@@ -9,7 +9,7 @@ from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
 from uamcas_mav.daemon import cli as daemon_cli
 from uamcas_mav.errors import UamcasError
-from uamcas_mav.tools import decide, demo, run
+from uamcas_mav.tools import decide, demo, emit, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,6 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     decide.add_parser(sub)
     sitl_cli.add_parser(sub)
     daemon_cli.add_parser(sub)
+    emit.add_parser(sub)
     run.add_parser(sub)
     demo.add_parser(sub)
     return parser

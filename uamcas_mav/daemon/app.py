@@ -322,6 +322,9 @@ class Daemon:
             self._lock_autopilot(msg)
         if outage is not None:
             self._link_restored(outage)
+        if int(msg.custom_mode) != self.own.mode and self.handler is not None:
+            self._event(self._now(), self.engine.phase.value, f"mode {self.handler.mode_name(int(msg.custom_mode))}",
+                        None, "armed" if msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED else "disarmed")  # fmt: skip
         self.own.update(msg)
         if self.authority is not None and self.flight.in_charge:
             handover = self.authority.observe(int(msg.custom_mode), not self.own.on_ground)

@@ -11,7 +11,7 @@ companion that does not ask is blind. Sans-IO on the daemon's timer clock:
 - ACCEPTED: requested. UNSUPPORTED (or no answer after ``MAX_ATTEMPTS``): fall back to the message's
   REQUEST_DATA_STREAM group, which has no ACK. DENIED / FAILED: the stack will not send it (ADS-B
   on an autopilot with no receiver configured, say) — recorded, not retried;
-- ``seen(msg_id, now)`` for every message received; a requested stream not seen for
+- ``seen(msg_id, now)`` for every message received; a requested periodic stream not seen for
   ``max(STALE_PERIODS x period, STALE_MIN_S)`` is requested again (at most every ``REREQUEST_S``).
 """
 
@@ -36,6 +36,7 @@ class Wanted:
     msg_id: int
     rate_hz: float
     group: int | None  # the REQUEST_DATA_STREAM group carrying it (ArduPilot's grouping), None: no fallback
+    periodic: bool = True  # False: sent only when there is something to send (traffic): never "stale"
 
     @property
     def name(self) -> str:
@@ -49,7 +50,7 @@ WANTED: tuple[Wanted, ...] = (
     Wanted(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1.0, None),
     Wanted(M.MAVLINK_MSG_ID_MISSION_CURRENT, 1.0, M.MAV_DATA_STREAM_EXTENDED_STATUS),
     Wanted(M.MAVLINK_MSG_ID_SYS_STATUS, 1.0, M.MAV_DATA_STREAM_EXTENDED_STATUS),
-    Wanted(M.MAVLINK_MSG_ID_ADSB_VEHICLE, 10.0, None),
+    Wanted(M.MAVLINK_MSG_ID_ADSB_VEHICLE, 10.0, None, periodic=False),
 )
 OWN_STATE = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
 
@@ -159,7 +160,8 @@ class StreamManager:
                     out += self._fallback(self.streams[msg_id])
             out += self._next(now_s)
         for s in self.streams.values():
-            if s.state in ("requested", "data_stream") and self.stale(s, now_s) and s.rerequest_due(now_s):
+            periodic = s.want.periodic
+            if periodic and s.state in ("requested", "data_stream") and self.stale(s, now_s) and s.rerequest_due(now_s):
                 self.stats[f"rerequested_{s.want.name}"] += 1
                 s.state, s.attempts = "pending", 0
                 s.requested_s = now_s
@@ -185,8 +187,10 @@ class StreamManager:
         return None if last is None else now_s - last
 
     def live(self, now_s: float) -> dict[str, bool]:
+        """Periodic streams: seen lately. Traffic: has come at all (it flows only while there is some)."""
         return {
-            s.want.name: s.last_seen_s is not None and not self.stale(s, now_s) for s in self.streams.values()
+            s.want.name: s.last_seen_s is not None and (not s.want.periodic or not self.stale(s, now_s))
+            for s in self.streams.values()
         }
 
     def report(self, now_s: float) -> dict[str, dict[str, Any]]:

@@ -15,3 +15,15 @@ def distance_to_polyline(points_xy: NDArray[np.float64], poly_xy: NDArray[np.flo
     t = np.clip(np.einsum("...sj,sj->...s", p, ab) / ab2, 0.0, 1.0)
     d = p - t[..., None] * ab
     return np.sqrt(np.einsum("...sj,...sj->...s", d, d).min(axis=-1))
+
+
+def along_track_m(point_xy: NDArray[np.float64], poly_xy: NDArray[np.float64]) -> float:
+    """Distance along the polyline to the point's projection on its nearest segment."""
+    a = poly_xy[:-1]
+    ab = poly_xy[1:] - a
+    ab2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12)
+    t = np.clip(np.einsum("sj,sj->s", point_xy - a, ab) / ab2, 0.0, 1.0)
+    d = point_xy - (a + t[:, None] * ab)
+    k = int(np.argmin(np.einsum("sj,sj->s", d, d)))
+    seg = np.sqrt(ab2)
+    return float(seg[:k].sum() + t[k] * seg[k])

@@ -39,10 +39,14 @@ def stack_mission(items: list[RouteItem], convention: Convention) -> list[RouteI
     ArduPilot: item 0 is home — overwritten by the autopilot with its home position and never flown —
     so the route starts at item 1; a QuadPlane takes off and lands with NAV_VTOL_TAKEOFF /
     NAV_VTOL_LAND (a plain NAV_TAKEOFF would be a fixed-wing take-off). PX4: no home item, the
-    take-off is item 0 (its feasibility check refuses a mission whose first item is a waypoint at 0 m).
+    take-off is item 0 (its feasibility check refuses a mission whose first item is a waypoint at 0 m),
+    and the landing is preceded by a waypoint above the destination: a PX4 multicopter descends
+    *along* the leg towards a NAV_LAND at 0 m and touches down short of it (seen: 480 m before V2).
     """
     if convention == "px4":
-        return list(items)
+        land = items[-1]
+        above = RouteItem(mavlink.MAV_CMD_NAV_WAYPOINT, land.lat_deg, land.lon_deg, items[0].alt_m)
+        return [*items[:-1], above, land]
     if convention == "ardupilot_vtol":
         swap = {mavlink.MAV_CMD_NAV_TAKEOFF: mavlink.MAV_CMD_NAV_VTOL_TAKEOFF,
                 mavlink.MAV_CMD_NAV_LAND: mavlink.MAV_CMD_NAV_VTOL_LAND}  # fmt: skip

@@ -26,6 +26,7 @@ from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.scenario import Scenario, load_scenario
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.tools.stacks import STACKS
 
 SITL_DT_S = 0.05
 MAX_FLIGHT_S = 4000.0
@@ -41,6 +42,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, default=None, help="write the result here")
     p.add_argument("--mqtt", default=None, metavar="URL", help="the daemon publishes its events to this broker")
+    p.add_argument(
+        "--stack",
+        choices=STACKS,
+        default=None,
+        help="fly against a real flight stack's SITL (UAMCAS_ARDUPILOT_DIR / UAMCAS_PX4_DIR, default "
+        "../shared/ardupilot, ../shared/px4) with the daemon free-running and `uamcas emit` for the intruders",
+    )
+    p.add_argument("--speedup", type=float, default=10.0, help="--stack: the stack's speed-up")
+    p.add_argument(
+        "--gcs-start", action="store_true", help="--stack: a ground station starts the flight; the daemon acquires it"
+    )
+    p.add_argument(
+        "--reference-s", type=float, default=None, help="--stack: the route's flight time on that stack without CAS"
+    )
     p.set_defaults(func=main)
 
 
@@ -187,6 +202,7 @@ def metrics(
             cpa_vertical_m=None,
             cpa_time_s=None,
             collision=False,
+            warning_entered=False,
             hover_time_s=0.0,
             path_length_m=0.0,
         )
@@ -208,7 +224,7 @@ def metrics(
     )
     # CPA from truth: the continuous CPA inside each interval between samples.
     best = (math.inf, math.inf, math.inf, math.nan)
-    collision = False
+    collision = warning = False
     intr = np.array([s["intruders"] for s in samples])  # (samples, n, 3)
     if intr.ndim == 3 and intr.shape[1]:
         for k in range(len(t) - 1):
@@ -217,6 +233,11 @@ def metrics(
                 continue  # the touch-down sample can share the last sensor sample's time
             rel = intr[k] - own[k]
             relv = (intr[k + 1] - own[k + 1] - rel) / dt
+            if not np.isfinite(rel).all() or not np.isfinite(relv).all():
+                if not (np.isfinite(rel).all(axis=1) & np.isfinite(relv).all(axis=1)).any():
+                    continue  # no intruder there yet (``uamcas emit`` logs NaN before it appears)
+                ok = np.isfinite(rel).all(axis=1) & np.isfinite(relv).all(axis=1)
+                rel, relv = np.where(ok[:, None], rel, 1e12), np.where(ok[:, None], relv, 0.0)
             c = cpa(rel, relv, dt)
             i = int(np.argmin(c.distance_m))
             if c.distance_m[i] < best[0]:
@@ -229,6 +250,7 @@ def metrics(
             collision |= bool(
                 ((c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)).any()
             )
+            warning |= bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
     has = math.isfinite(best[0])
     step = np.diff(own[airborne[0] : airborne[-1] + 2], axis=0)
     horiz_speed = np.hypot(step[:, 0], step[:, 1]) / np.diff(t[airborne[0] : airborne[-1] + 2])
@@ -240,6 +262,7 @@ def metrics(
         cpa_vertical_m=best[2] if has else None,
         cpa_time_s=best[3] if has else None,
         collision=collision,
+        warning_entered=warning,
         hover_time_s=hover,
         path_length_m=float(np.linalg.norm(step, axis=1).sum()),
     )
@@ -248,7 +271,14 @@ def metrics(
 
 def main(args: argparse.Namespace) -> int:
     islands = load_islands()
-    result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt)
+    if args.stack is not None:
+        from uamcas_mav.tools.run_stack import fly_on_stack  # imports this module: here, not at the top
+
+        result = fly_on_stack(islands, args.scenario, args.config, args.stack, cas=not args.no_cas,
+                              gcs_start=args.gcs_start, seed=args.seed, speedup=args.speedup,
+                              reference_s=args.reference_s)  # fmt: skip
+    else:
+        result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt)
     text = json.dumps(result, indent=2)
     if args.json is not None:
         args.json.write_text(text + "\n")

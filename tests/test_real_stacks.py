@@ -1,0 +1,65 @@
+"""The daemon flying real flight stacks: ArduCopter, ArduPlane QuadPlane and PX4 SITL binaries
+(``../shared``), the daemon a separate process over TCP / UDP, the intruders from ``uamcas emit`` into
+the stack's ADS-B input — the whole of SPEC scenario 5 from take-off at V1 to touch-down.
+
+Each test is one flight of several sim minutes at the stack's own speed-up; they run in parallel
+(pytest-xdist), each stack on a free instance. Mode names are the stacks' own (pymavlink's tables).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.real_stacks import SPEEDUP, require_stack, subsequence
+from uamcas_mav.tools.run_stack import fly_on_stack
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
+pytestmark = pytest.mark.realstack
+
+
+def actions(result) -> list[str]:
+    return [e["action"] for e in result["events"]]
+
+
+def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
+    acts = actions(result)
+    assert subsequence(sequence, result["modes"]), result["modes"]
+    executed = [e["action"] for e in result["events"] if e.get("status") == "executed"]
+    assert any(a.startswith(manoeuvre) for a in executed) and "ResumeRoute" in executed, executed
+    assert not any(e.get("status") == "failed" for e in result["events"]), [e for e in result["events"]
+                                                                             if e.get("status") == "failed"]
+    assert "phase tactical -> emergency" not in acts  # the tactical manoeuvre alone was enough
+    assert not result["collision"] and not result["warning_entered"], (result["cpa_m"], result["cpa_vertical_m"])
+    assert result["destination"] == "V2"
+
+
+def test_arducopter_gcs_starts_the_flight_and_the_daemon_acquires_and_avoids(islands, tmp_path) -> None:
+    require_stack("ardupilot")
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", gcs_start=True,
+                     speedup=SPEEDUP["ardupilot"], workdir=tmp_path)  # fmt: skip
+    assert "flight acquired" in actions(r) and "DepartOnRoute" not in " ".join(actions(r))
+    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
+
+
+def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> None:
+    require_stack("ardupilot")
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path)
+    assert any(a.startswith("DepartOnRoute route1") for a in actions(r))
+    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
+
+
+def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None:
+    require_stack("px4")
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", speedup=SPEEDUP["px4"], workdir=tmp_path)
+    assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover")
+
+
+@pytest.mark.parametrize("stack", ["ardupilot", "px4"])
+def test_without_cas_the_drone_hits(islands, tmp_path, stack) -> None:
+    require_stack(stack)
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", stack, cas=False, speedup=SPEEDUP[stack], workdir=tmp_path)
+    assert r["events"] == [] and r["destination"] == "V2"
+    assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])

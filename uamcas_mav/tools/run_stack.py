@@ -1,0 +1,126 @@
+"""``uamcas run SCENARIO --stack ardupilot|quadplane|px4``: a scenario flown against a real flight
+stack's SITL, with the daemon free-running beside it and ``uamcas emit`` sending the intruders into
+the stack's ADS-B input, as on a real vehicle. The result is ``uamcas run``'s JSON: CPA from the
+autopilot's reported position and the emitter's truth.
+
+Who starts the flight: the daemon's own departure (``--depart-at``, default), or — ``gcs_start`` —
+a ground station (pymavlink) that uploads and starts the mission while the daemon only watches and
+acquires the flight at take-off. Without CAS the ground station always starts it.
+
+``air_delay_s`` needs a reference flight on the same stack (the real vehicle does not fly the
+configuration's speeds, so the in-process reference would not do): pass ``reference_s``, the flight
+time of the same route without CAS; otherwise it is null.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from uamcas_mav.errors import UamcasError
+from uamcas_mav.islands import Islands
+from uamcas_mav.mavlink.route_mission import Convention, route_mission, stack_mission
+from uamcas_mav.scenario import load_scenario
+from uamcas_mav.tools import gcs
+from uamcas_mav.tools.emit import READY
+from uamcas_mav.tools.processes import start_uamcas, stop
+from uamcas_mav.tools.run import _routes, _wait_listening, metrics
+from uamcas_mav.tools.stacks import Stack, StackProcess, start_stack, vehicle_params
+
+CONVENTION: dict[Stack, Convention] = {"ardupilot": "ardupilot", "quadplane": "ardupilot_vtol", "px4": "px4"}
+MAX_FLIGHT_SIM_S = 4500.0
+
+
+def fly_on_stack(
+    islands: Islands,
+    scenario_path: Path,
+    configuration: str,
+    stack: Stack,
+    *,
+    cas: bool = True,
+    gcs_start: bool = False,
+    seed: int = 0,
+    speedup: float = 10.0,
+    workdir: Path | None = None,
+    reference_s: float | None = None,
+) -> dict[str, Any]:
+    scenario = load_scenario(scenario_path, islands)
+    work = Path(workdir or tempfile.mkdtemp(prefix=f"uamcas-run-{stack}-"))
+    work.mkdir(parents=True, exist_ok=True)
+    if stack == "px4" and cas and gcs_start:
+        raise UamcasError("px4: the ground-station start shares PX4's GCS link with the emitter; use the daemon's")
+    truth, events = work / "truth.jsonl", work / "daemon" / "events.jsonl"
+    started = time.monotonic()
+    sp = start_stack(stack, islands, configuration, speedup=speedup, workdir=work)
+    procs: list[subprocess.Popen] = []
+    try:
+        if stack == "px4":  # PX4 takes its parameters over MAVLink; its onboard link is free until the daemon binds it
+            conn = gcs.connect(sp.daemon_url)
+            try:
+                gcs.set_params(conn, vehicle_params(stack, islands, configuration))
+            finally:
+                conn.close()
+        if cas:
+            depart = [] if gcs_start else ["--depart-at", str(scenario.departure_s)]
+            args = ["daemon", "--master", sp.daemon_url, "--config", configuration, "--routes", _routes(scenario),
+                    "--log-dir", str(events.parent), *depart]  # fmt: skip
+            procs.append(_start(args, work / "daemon.log"))
+            _wait_listening(work / "daemon.log", procs[-1])
+        emit = ["emit", str(scenario_path), "--to", sp.traffic_in_url, "--config", configuration, "--seed", str(seed),
+                "--system", str(sp.system), "--truth", str(truth), "--until-landed"]  # fmt: skip
+        emitter = _start(emit, work / "emit.log")
+        procs.append(emitter)
+        _wait_text(work / "emit.log", READY, emitter)
+        if not cas or gcs_start:
+            items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
+            gcs.fly_mission(sp.gcs_url if cas or stack != "px4" else sp.daemon_url, items)
+        try:
+            emitter.wait(timeout=MAX_FLIGHT_SIM_S / speedup + 120)
+        except subprocess.TimeoutExpired:
+            raise UamcasError(f"{stack}: no landing within {MAX_FLIGHT_SIM_S:.0f} s of flight; see {work}") from None
+    finally:
+        for p in reversed(procs):
+            stop(p)
+        sp.stop()
+    samples = [json.loads(line) for line in truth.read_text().splitlines()]
+    ev = [json.loads(line) for line in events.read_text().splitlines()] if events.exists() else []
+    result = metrics(islands, scenario, configuration, cas, seed, samples, ev)
+    result.update(_stack_keys(sp, result, reference_s, time.monotonic() - started, ev))
+    return result
+
+
+def _stack_keys(
+    sp: StackProcess, result: dict[str, Any], reference_s: float | None, wall_s: float, events: list[dict[str, Any]]
+) -> dict[str, Any]:
+    flight = result["flight_time_s"]
+    air = None if reference_s is None or flight is None else flight - reference_s
+    modes = [e["action"].removeprefix("mode ") for e in events if e["action"].startswith("mode ")]
+    return {
+        "mode": f"mavlink:{sp.stack}",
+        "air_delay_s": air,
+        "total_delay_s": None if air is None or result["ground_delay_s"] is None else result["ground_delay_s"] + air,
+        "reference_flight_s": reference_s,
+        "modes": modes,
+        "wall_s": round(wall_s, 1),
+    }
+
+
+def _start(args: list[str], log: Path) -> subprocess.Popen:
+    with log.open("w") as fh:
+        return start_uamcas(args, fh)
+
+
+def _wait_text(log: Path, text: str, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise UamcasError(f"{log.stem} exited early; see {log}")
+        if text in log.read_text():
+            return
+        time.sleep(0.05)
+    raise UamcasError(f"{log.stem} did not come up within {timeout_s:.0f} s; see {log}")
+
