@@ -113,17 +113,17 @@ def test_param_reader_matches_by_name_and_reports_the_absent() -> None:
     assert r.done and r.values == {"WPNAV_SPEED": 1500.0} and r.absent == {"NO_SUCH"}
 
 
-def test_limits_flag_a_slow_descent_and_a_fast_cruise_not_a_slow_cruise(islands) -> None:
+def test_limits_flag_a_slow_descent_and_any_cruise_mismatch_not_a_fast_climb(islands) -> None:
     multicopter = islands.configurations["multicopter"]  # 30.6 m/s, climb 2.5, descent 2.0
     px4 = Px4Handler(mav(), islands.geography.frame).limits
     found = limits.check(px4, {"MPC_XY_CRUISE": 5.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5}, multicopter)
     by = {f.quantity: f for f in found}
     assert by["descent_m_s"].short and by["descent_m_s"].stack_value == 1.5 and by["descent_m_s"].assumed == 2.0
-    assert not by["cruise_m_s"].short and "conservative" in by["cruise_m_s"].describe()
+    assert by["cruise_m_s"].short and by["cruise_m_s"].describe() == "cruise 5.0 m/s (MPC_XY_CRUISE) vs 30.6 assumed"
     assert "climb_m_s" not in by  # faster than assumed: fine
     copter = ArduPilotHandler(mav(), islands.geography.frame, M.MAV_TYPE_QUADROTOR).limits
     fast = limits.check(copter, {"WPNAV_SPEED": 4000, "WPNAV_SPEED_UP": 250, "WPNAV_SPEED_DN": 200}, multicopter)
-    assert [(f.quantity, f.short) for f in fast] == [("cruise_m_s", True)]  # envelopes too small for 40 m/s
+    assert [(f.quantity, f.short) for f in fast] == [("cruise_m_s", False)]  # faster: envelopes too small
     plane = ArduPilotHandler(mav(), islands.geography.frame, M.MAV_TYPE_FIXED_WING).limits
     assert limits.check(plane, {"TRIM_ARSPD_CM": 3330}, islands.configurations["lift_cruise"]) == []
 

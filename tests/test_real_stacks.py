@@ -63,3 +63,32 @@ def test_without_cas_the_drone_hits(islands, tmp_path, stack) -> None:
     r = fly_on_stack(islands, SCENARIO_5, "multicopter", stack, cas=False, speedup=SPEEDUP[stack], workdir=tmp_path)
     assert r["events"] == [] and r["destination"] == "V2"
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
+
+
+def test_quadplane_turns_right_and_resumes_with_traffic_from_both_inputs(islands, tmp_path) -> None:
+    """Tilt-rotor on ArduPlane's QuadPlane (Q_GUIDED_MODE 1). The SITL QuadPlane cruises at 34 m/s, not the
+    tilt-rotor's 67.1 m/s, so the 45 deg turn clears the 1,380 m warning envelope by about 15-25 m only
+    (docs/stacks.md); tracks come both forwarded by ArduPilot and straight from the emitter, one track."""
+    require_stack("quadplane")
+    r = fly_on_stack(islands, SCENARIO_5, "tilt_rotor", "quadplane", traffic="both", speedup=SPEEDUP["quadplane"],
+                     workdir=tmp_path)  # fmt: skip
+    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "TurnTo")
+    turn = next(e for e in r["events"] if e["action"].startswith("TurnTo"))
+    assert "(right)" in turn["action"]
+    stats = (tmp_path / "daemon" / "stats.json").read_text()
+    assert '"from_autopilot"' in stats and '"from_traffic"' in stats
+    assert any(a.startswith("vehicle limit") for a in actions(r))  # 34 m/s vs 67.1 assumed: said, not found out
+
+
+def test_quadplane_diverts_to_v3_and_lands_there_in_qland(islands, tmp_path) -> None:
+    """Scenario 5 with the drone appearing only 45 s before the meeting: inside the caution envelope at
+    once, the turn cannot clear the warning envelope, the emergency turn follows and the flight diverts
+    to the nearest vertiport (V3 at L1), landing in QLAND."""
+    require_stack("quadplane")
+    late = tmp_path / "late_drone.toml"
+    late.write_text(SCENARIO_5.read_text().replace("lead_s = 300.0", "lead_s = 45.0"))
+    r = fly_on_stack(islands, late, "tilt_rotor", "quadplane", speedup=SPEEDUP["quadplane"], workdir=tmp_path / "f")
+    acts = actions(r)
+    assert "phase tactical -> emergency" in acts and any(a.startswith("DivertTo V3") for a in acts), acts
+    assert subsequence(["AUTO", "GUIDED", "QLAND"], r["modes"]), r["modes"]
+    assert r["destination"] == "V3" and not r["collision"]

@@ -276,7 +276,7 @@ class Daemon:
                 self.step(msg.ts1 / 1e9)
                 self._flush()
                 link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
-        elif t.startswith("MISSION_") and t != "MISSION_CURRENT":
+        elif t.startswith("MISSION_") and t not in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
             replies, done = self.missions.handle(msg, self._timer())
             for r in replies:
                 self._send(r)
@@ -574,13 +574,11 @@ class Daemon:
         config = self.islands.configurations[self.configuration]
         findings = limits.check(self.handler.limits, self.params.values, config)
         for f in findings:
-            self._event(self._now(), self.engine.phase.value, "vehicle limit", None, f.describe(),
-                        short=f.short)  # fmt: skip
-            if f.short:
-                sign = ">" if f.quantity == "cruise_m_s" else "<"
-                what = f.quantity.removesuffix("_m_s")
-                self._statustext(M.MAV_SEVERITY_WARNING,
-                                 f"UAM-CAS: {what} {f.stack_value:.1f}{sign}{f.assumed:.1f} m/s {f.param}")  # fmt: skip
+            self._event(self._now(), self.engine.phase.value, "vehicle limit", None, f.describe(), short=f.short)
+            sign = "<" if f.short else ">"
+            what = f.quantity.removesuffix("_m_s")
+            self._statustext(M.MAV_SEVERITY_WARNING,
+                             f"UAM-CAS: {what} {f.stack_value:.1f}{sign}{f.assumed:.1f} m/s {f.param}")  # fmt: skip
         self._publish("limits", self._now(), {"findings": [dataclasses.asdict(f) for f in findings]})
 
     def _ground(self, decision: Manoeuvre, now_s: float) -> None:
@@ -611,6 +609,12 @@ class Daemon:
             self._mission_started = True
             self._mission_total = None  # our own upload: the next MISSION_CURRENT is the new baseline
             self._start_pending_since = self._timer()
+        elif done == "refused":
+            why = ", ".join(k for k in self.missions.stats if k.startswith("upload_ack_"))
+            self._event(self._now(), "ground", "mission upload refused", None, why, status="failed")
+            self._statustext(M.MAV_SEVERITY_CRITICAL, "UAM-CAS: mission upload refused by the autopilot")
+            self._publish("alert", self._now(), {"level": "CRITICAL", "reason": f"mission upload refused ({why})",
+                                                 "track": None})  # fmt: skip
         elif done == "downloaded":
             self._event(self._now(), self.engine.phase.value, "mission read", None, f"{len(self.missions.items)} items")
 

@@ -4,9 +4,11 @@ The envelopes and manoeuvre timings of a configuration (SPEC Island 2) assume it
 and its climb / descent rates. A real stack flies at *its* parameters: PX4's default
 MPC_Z_VEL_MAX_DN of 1.5 m/s against the multicopter's 2.0 made a descend-and-hover come too late
 (issue: real flight stacks). So on acquiring the autopilot the daemon reads the stack's limits
-(the handler names them) and says — STATUSTEXT, event, MQTT — where they fall short: a slower
-climb or descent than assumed, or a faster cruise (the envelopes are sized from the own speed).
-A slower cruise only makes the envelopes conservative, and is reported as such.
+(the handler names them) and says — STATUSTEXT, event, MQTT — where they differ: a slower climb or
+descent than assumed (a descend-and-hover comes late), a faster cruise (the envelopes are sized
+from the own speed), or a slower one (a heading change gains less separation per second of
+closing than the manoeuvre assumes: the SITL QuadPlane at 34 m/s instead of the tilt-rotor's 67 m/s
+clears the warning envelope by metres, not hundreds of metres). A faster climb or descent is fine.
 """
 
 from __future__ import annotations
@@ -33,13 +35,11 @@ class Finding:
     param: str
     stack_value: float
     assumed: float
-    short: bool  # True: the vehicle cannot fly what the configuration assumes
+    short: bool  # True: the vehicle flies slower than assumed (False: a faster cruise)
 
     def describe(self) -> str:
         what = self.quantity.removesuffix("_m_s")
-        if self.short:
-            return f"{what} {self.stack_value:.1f} m/s ({self.param}) vs {self.assumed:.1f} assumed"
-        return f"{what} {self.stack_value:.1f} m/s ({self.param}) below {self.assumed:.1f}: conservative"
+        return f"{what} {self.stack_value:.1f} m/s ({self.param}) vs {self.assumed:.1f} assumed"
 
 
 def check(limits: tuple[LimitParam, ...], values: dict[str, float], config: Configuration) -> list[Finding]:
@@ -50,11 +50,8 @@ def check(limits: tuple[LimitParam, ...], values: dict[str, float], config: Conf
             continue
         v = values[name] * lim.scale
         assumed = float(getattr(config, lim.quantity))
-        if lim.quantity == "cruise_m_s":
-            if v > assumed * (1 + TOLERANCE):
-                found.append(Finding(lim.quantity, name, v, assumed, True))
-            elif v < assumed * (1 - TOLERANCE):
-                found.append(Finding(lim.quantity, name, v, assumed, False))
+        if lim.quantity == "cruise_m_s" and v > assumed * (1 + TOLERANCE):
+            found.append(Finding(lim.quantity, name, v, assumed, False))
         elif v < assumed * (1 - TOLERANCE):
             found.append(Finding(lim.quantity, name, v, assumed, True))
     return found

@@ -17,6 +17,7 @@ from uamcas_mav.mavlink.route_mission import RouteItem, item_message
 M = mavlink
 RETRY_S = 1.0
 MAX_RETRIES = 5
+MAX_REFUSALS = 5  # an upload refused by the autopilot is tried again this many times
 
 
 class MissionClient:
@@ -29,12 +30,14 @@ class MissionClient:
         self._count = 0
         self._last_s = 0.0
         self._retries = 0
+        self._refusals = 0
         self._last_msg: Any = None
         self.stats: Counter[str] = Counter()
 
     # ------------------------------------------------------------------ upload
     def upload(self, items: list[RouteItem], now_s: float) -> list[Any]:
         self._upload = list(items)
+        self._refusals = 0
         self.state = "uploading"
         return self._ask(self.mav.mission_count_encode(*self.target, len(items), 0), now_s)
 
@@ -49,7 +52,8 @@ class MissionClient:
         return [msg]
 
     def handle(self, msg: Any, now_s: float) -> tuple[list[Any], str | None]:
-        """A mission-protocol message from the autopilot; returns (replies, "uploaded"/"downloaded"/None)."""
+        """A mission-protocol message from the autopilot; returns (replies, "uploaded" / "downloaded" /
+        "refused" (the upload, every time it was tried) / None)."""
         t = msg.get_type()
         if self.state == "uploading" and t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             if not 0 <= msg.seq < len(self._upload):
@@ -59,8 +63,14 @@ class MissionClient:
             return [item_message(self.mav, msg.seq, self._upload[msg.seq], self.target)], None
         if self.state == "uploading" and t == "MISSION_ACK":
             if msg.type != M.MAV_MISSION_ACCEPTED:
+                # ArduPilot answers NO_SPACE while its mission storage is still starting up: the whole
+                # upload is tried again (poll re-sends the MISSION_COUNT), a bounded number of times.
                 self.stats[f"upload_ack_{msg.type}"] += 1
-                self.state = "failed"
+                self._refusals += 1
+                if self._refusals > MAX_REFUSALS:
+                    self.state = "failed"
+                    return [], "refused"
+                self._last_msg, self._last_s = self.mav.mission_count_encode(*self.target, len(self._upload), 0), now_s
                 return [], None
             self.items, self.state = self._upload, "done"
             return [], "uploaded"

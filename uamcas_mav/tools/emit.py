@@ -49,7 +49,7 @@ class Emitter:
         self,
         islands: Islands,
         follower: FlightFollower,
-        to: Endpoint,
+        to: list[Endpoint],
         ownship: Endpoint,
         *,
         system: int = 1,
@@ -66,7 +66,7 @@ class Emitter:
         self.until_landed = until_landed
         self.stats: Counter[str] = Counter()
         self.done = asyncio.Event()
-        self._to_link: Link | None = None
+        self._to_links: list[Link] = []
         self._own_link: Link | None = None
         self._autopilot: tuple[int, int] | None = None
         self._last_request = -math.inf
@@ -77,12 +77,13 @@ class Emitter:
     async def run(self) -> None:
         async with AsyncExitStack() as stack:
             self._own_link = await stack.enter_async_context(open_link(self.ownship, self.codec, self._on_own, "own"))
-            if self.to == self.ownship:
-                self._to_link = self._own_link
-            else:
-                link = open_link(self.to, self.codec, self._on_other, "to")
-                self._to_link = await stack.enter_async_context(link)
-            _log.info("%s %s, sending to %s", READY, self.ownship, self.to)
+            for ep in self.to:
+                if ep == self.ownship:
+                    self._to_links.append(self._own_link)
+                else:
+                    link = open_link(ep, self.codec, self._on_other, f"to {ep}")
+                    self._to_links.append(await stack.enter_async_context(link))
+            _log.info("%s %s, sending to %s", READY, self.ownship, ", ".join(str(e) for e in self.to))
             while not self.done.is_set():
                 self._heartbeat()
                 with contextlib.suppress(TimeoutError):
@@ -90,7 +91,7 @@ class Emitter:
 
     def _heartbeat(self) -> None:
         hb = self.codec.mav.heartbeat_encode(M.MAV_TYPE_ADSB, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
-        for link in {id(x): x for x in (self._own_link, self._to_link) if x is not None}.values():
+        for link in {id(x): x for x in (self._own_link, *self._to_links) if x is not None}.values():
             link.send(hb)
         if self._autopilot is not None and time.monotonic() - self._last_gpi_wall > REQUEST_EVERY_S:
             self._request_streams()
@@ -130,9 +131,10 @@ class Emitter:
             return
         airborne = not o.on_ground
         batch = self.follower.step(o.t_s, pos, vel, airborne)
-        if len(batch) and self._to_link is not None:
+        if len(batch):
             for m in adsb_messages(batch, self.frame, self.codec.mav):
-                self._to_link.send(m)
+                for link in self._to_links:
+                    link.send(m)
             self.stats["reports"] += len(batch)
         if self.truth is not None:
             line = {"t_s": round(o.t_s, 3), "own": [o.x_m, o.y_m, o.z_m], "intruders": self.follower.truth(),
@@ -150,7 +152,8 @@ class Emitter:
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("emit", help="send a scenario's intruders for a real vehicle", description=__doc__)
     p.add_argument("scenario", type=Path)
-    p.add_argument("--to", required=True, help="where ADSB_VEHICLE goes: the stack's ADS-B port or the daemon's "
+    p.add_argument("--to", required=True, action="append", help="where ADSB_VEHICLE goes (repeatable): the "
+                   "stack's ADS-B port or the daemon's "
                    "--traffic input (tcp:127.0.0.1:5762, udpout:127.0.0.1:18570, udpout:127.0.0.1:14560)")  # fmt: skip
     p.add_argument("--ownship", default=None, help="where the vehicle's GLOBAL_POSITION_INT comes from (default: --to)")
     p.add_argument("--config", choices=CONFIGURATION_NAMES, default="multicopter")
@@ -167,8 +170,8 @@ def main(args: argparse.Namespace) -> int:
     islands = load_islands(args.islands)
     scenario = load_scenario(args.scenario, islands)
     follower = FlightFollower(islands, scenario, args.config, args.seed)
-    to = parse_endpoint(args.to)
-    ownship = parse_endpoint(args.ownship) if args.ownship else to
+    to = [parse_endpoint(u) for u in args.to]
+    ownship = parse_endpoint(args.ownship) if args.ownship else to[0]
     with contextlib.ExitStack() as files:
         truth = files.enter_context(args.truth.open("w", buffering=1)) if args.truth else None
         emitter = Emitter(islands, follower, to, ownship, system=args.system, truth=truth,

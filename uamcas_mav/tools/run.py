@@ -51,6 +51,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--speedup", type=float, default=10.0, help="--stack: the stack's speed-up")
     p.add_argument(
+        "--traffic",
+        choices=("autopilot", "direct", "both"),
+        default="autopilot",
+        help="--stack: the daemon's tracks from the autopilot's forwarded ADS-B, its own --traffic input, or both",
+    )
+    p.add_argument(
         "--gcs-start", action="store_true", help="--stack: a ground station starts the flight; the daemon acquires it"
     )
     p.add_argument(
@@ -276,7 +282,7 @@ def main(args: argparse.Namespace) -> int:
 
         result = fly_on_stack(islands, args.scenario, args.config, args.stack, cas=not args.no_cas,
                               gcs_start=args.gcs_start, seed=args.seed, speedup=args.speedup,
-                              reference_s=args.reference_s)  # fmt: skip
+                              reference_s=args.reference_s, traffic=args.traffic)  # fmt: skip
     else:
         result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt)
     text = json.dumps(result, indent=2)

@@ -3,6 +3,10 @@ stack's SITL, with the daemon free-running beside it and ``uamcas emit`` sending
 the stack's ADS-B input, as on a real vehicle. The result is ``uamcas run``'s JSON: CPA from the
 autopilot's reported position and the emitter's truth.
 
+Where the daemon's tracks come from (``traffic``): the autopilot's forwarded ADS-B traffic (the
+emitter sends into the stack), the daemon's own ``--traffic`` input (``direct``), or both at once
+(de-duplicated by ICAO address).
+
 Who starts the flight: the daemon's own departure (``--depart-at``, default), or — ``gcs_start`` —
 a ground station (pymavlink) that uploads and starts the mission while the daemon only watches and
 acquires the flight at take-off. Without CAS the ground station always starts it.
@@ -19,7 +23,7 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import Islands
@@ -27,10 +31,11 @@ from uamcas_mav.mavlink.route_mission import Convention, route_mission, stack_mi
 from uamcas_mav.scenario import load_scenario
 from uamcas_mav.tools import gcs
 from uamcas_mav.tools.emit import READY
-from uamcas_mav.tools.processes import start_uamcas, stop
+from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 from uamcas_mav.tools.run import _routes, _wait_listening, metrics
 from uamcas_mav.tools.stacks import Stack, StackProcess, start_stack, vehicle_params
 
+Traffic = Literal["autopilot", "direct", "both"]
 CONVENTION: dict[Stack, Convention] = {"ardupilot": "ardupilot", "quadplane": "ardupilot_vtol", "px4": "px4"}
 MAX_FLIGHT_SIM_S = 4500.0
 
@@ -47,6 +52,7 @@ def fly_on_stack(
     speedup: float = 10.0,
     workdir: Path | None = None,
     reference_s: float | None = None,
+    traffic: Traffic = "autopilot",
 ) -> dict[str, Any]:
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix=f"uamcas-run-{stack}-"))
@@ -64,14 +70,20 @@ def fly_on_stack(
                 gcs.set_params(conn, vehicle_params(stack, islands, configuration))
             finally:
                 conn.close()
+        to = [sp.traffic_in_url] if traffic != "direct" or not cas else []
         if cas:
             depart = [] if gcs_start else ["--depart-at", str(scenario.departure_s)]
+            direct = []
+            if traffic != "autopilot":
+                port = free_udp_port()
+                direct, to = ["--traffic", f"udpin:127.0.0.1:{port}"], [*to, f"udpout:127.0.0.1:{port}"]
             args = ["daemon", "--master", sp.daemon_url, "--config", configuration, "--routes", _routes(scenario),
-                    "--log-dir", str(events.parent), *depart]  # fmt: skip
+                    "--log-dir", str(events.parent), *depart, *direct]  # fmt: skip
             procs.append(_start(args, work / "daemon.log"))
             _wait_listening(work / "daemon.log", procs[-1])
-        emit = ["emit", str(scenario_path), "--to", sp.traffic_in_url, "--config", configuration, "--seed", str(seed),
-                "--system", str(sp.system), "--truth", str(truth), "--until-landed"]  # fmt: skip
+        emit = ["emit", str(scenario_path), *(a for u in to for a in ("--to", u)), "--ownship", sp.traffic_in_url,
+                "--config", configuration, "--seed", str(seed), "--system", str(sp.system), "--truth", str(truth),
+                "--until-landed"]  # fmt: skip
         emitter = _start(emit, work / "emit.log")
         procs.append(emitter)
         _wait_text(work / "emit.log", READY, emitter)

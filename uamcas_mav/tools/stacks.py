@@ -83,7 +83,7 @@ def vehicle_params(stack: Stack, islands: Islands, configuration: str) -> dict[s
     }  # fmt: skip
 
 
-QUADPLANE_CRUISE_M_S = 25.0  # ArduPlane's SITL QuadPlane model: AIRSPEED_MAX 30 is its envelope
+QUADPLANE_CRUISE_M_S = 34.0  # the SITL QuadPlane flies 34 m/s at most (measured at AIRSPEED_CRUISE 40 and 55)
 PX4_XY_MAX_M_S = 20.0  # PX4's MPC_XY_VEL_MAX upper bound
 
 
