@@ -89,6 +89,10 @@ class Autopilot:
             "Q_MAV_TYPE": float(self.config.mav_type) if self.config.winged else 0.0,
             "FRAME_CLASS": 0.0 if self.config.winged else 12.0,  # 12: dodecahexa
             "WPNAV_SPEED": self.config.cruise_m_s * 100.0,
+            "WPNAV_SPEED_UP": self.config.climb_m_s * 100.0,
+            "WPNAV_SPEED_DN": self.config.descent_m_s * 100.0,
+            "Q_WP_SPEED_UP": self.config.climb_m_s * 100.0,
+            "Q_WP_SPEED_DN": self.config.descent_m_s * 100.0,
             "AIRSPEED_CRUISE": self.config.cruise_m_s,
             "RTL_ALT": geo.cruise_altitude_m * 100.0,
             "ADSB_ENABLE": 1.0,

@@ -29,6 +29,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--cas", default="udpout:127.0.0.1:14541", help="CAS daemon link")
     p.add_argument("--no-link", action="append", default=[], choices=("gcs", "api", "cas"), help="leave a link out")
     p.add_argument(
+        "--stock-links",
+        default="cas",
+        help="comma-separated links that behave as a stock ArduPilot telemetry port: HEARTBEAT only until a "
+        "client requests messages (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM); '' for none",
+    )
+    p.add_argument(
         "--speedup",
         type=float,
         default=None,
@@ -85,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         dt_s=args.dt,
         lockstep_peers=_lockstep_links(args, links),
         lockstep_timeout_s=args.lockstep_timeout,
+        stock_links=tuple(n.strip() for n in args.stock_links.split(",") if n.strip()),
     )
     sitl.until_landed = args.until_landed
     try:

@@ -33,6 +33,7 @@ from uamcas_mav.geo.polyline import along_track_m
 from uamcas_mav.islands import Islands
 from uamcas_mav.scenario import Encounter, Scenario
 
+PASSED_M = 3000.0  # an intruder this far and opening is past
 MIN_SPEED_M_S = 3.0  # below this the time to go is not estimated (climbing at the vertiport, hovering)
 
 
@@ -114,6 +115,16 @@ class FlightFollower:
             return TrackBatch.empty()
         self._last_sweep = t_s
         return self.sensor.sweep(t_s, self.intruders, own_pos)
+
+    def passed(self, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64], range_m: float = PASSED_M) -> bool:
+        """Every intruder has appeared, is farther than ``range_m`` and opening: the encounters are over."""
+        s = self.intruders
+        t = self._last_t if self._last_t is not None else -math.inf
+        if self.pending or not len(s.track_id) or not (s.appear_s <= t).all():
+            return False
+        rel = s.pos - own_pos
+        opening = np.einsum("ij,ij->i", rel, s.vel - own_vel) > 0
+        return bool(((np.linalg.norm(rel, axis=1) > range_m) & opening).all())
 
     def truth(self) -> list[tuple[float, float, float]]:
         """Intruder positions now; one that has not appeared yet is NaN (no CPA against it)."""

@@ -10,3 +10,10 @@ CONFIGS = ("multicopter", "lift_cruise", "tilt_rotor", "vectored_thrust")
 @pytest.fixture(scope="session")
 def islands() -> Islands:
     return load_islands()
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Real-stack flights first: each is minutes of the stack's own clock, mostly waiting, so the two
+    workers fly them side by side before the CPU-bound lockstep tests start (a long tail otherwise,
+    and a starved MAVSDK client beside them)."""
+    items.sort(key=lambda item: item.get_closest_marker("realstack") is None)

@@ -57,11 +57,14 @@ def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None
     assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover")
 
 
-@pytest.mark.parametrize("stack", ["ardupilot", "px4"])
-def test_without_cas_the_drone_hits(islands, tmp_path, stack) -> None:
+@pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("px4", "multicopter"),
+                                               ("quadplane", "tilt_rotor")])  # fmt: skip
+def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
+    """The baseline: a ground station starts the route, nobody avoids; flown until the encounter is over."""
     require_stack(stack)
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", stack, cas=False, speedup=SPEEDUP[stack], workdir=tmp_path)
-    assert r["events"] == [] and r["destination"] == "V2"
+    r = fly_on_stack(islands, SCENARIO_5, config, stack, cas=False, until_passed=True, speedup=SPEEDUP[stack],
+                     workdir=tmp_path)  # fmt: skip
+    assert r["events"] == [] and r["cpa_m"] is not None
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
 
 

@@ -66,7 +66,9 @@ ARRIVED_M = 30.0
 OWN_STATE_TIMEOUT_S = 3.0  # no GLOBAL_POSITION_INT for this long: the CAS is degraded, and says so
 READY_WAIT_S = 120.0  # the longest the departure waits for the autopilot's pre-arm checks before arming
 SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
-MISSION_START = "mission start"  # arming and starting the cleared route: confirmed like a manoeuvre
+MISSION_START = "mission start"  # starting the cleared route: confirmed like a manoeuvre
+ARMING = "arming"  # before the mission start, confirmed first
+ARM_RETRY_S = 2.0
 F = FlightPhase
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
@@ -125,6 +127,7 @@ class Daemon:
         self._degraded = False
         self._streams_live: dict[str, bool] = {}
         self._start_pending_since: float | None = None  # route uploaded: arm and start once ready
+        self._arm_retry_at = -math.inf
         self._mission_total: int | None = None  # MISSION_CURRENT.total as last seen (a change: new mission)
         self._mission_id = 0
         self._said_not_mission = False
@@ -199,18 +202,18 @@ class Daemon:
         }
 
     async def _housekeeping(self) -> None:
-        """1 Hz on the monotonic clock: own heartbeat (free-running), link watch, steps without input."""
+        """Free-running, 1 Hz on the monotonic clock: own heartbeat, link watch, steps without input.
+        (In lockstep all of this runs in ``step`` on sim time, so that a loaded machine cannot change a run.)"""
         while True:
             await asyncio.sleep(1.0)
-            now = time.monotonic()
-            if not self.lockstep:
-                self._heartbeat_out()
-            if self.watch.poll(now):
+            if self.lockstep:
+                continue
+            self._heartbeat_out()
+            if self.watch.poll(time.monotonic()):
                 self._link_lost()
-            if not self.lockstep:
-                self._check_own_state()
-                self._flush()
-            if not self.lockstep and self.watch.up:
+            self._check_own_state()
+            self._flush()
+            if self.watch.up:
                 self._want_step()
                 self._burst()
 
@@ -313,11 +316,16 @@ class Daemon:
         exactly), else monotonic time — a round trip takes wall time whatever the autopilot's speed-up."""
         return self._lockstep_t_s if self.lockstep else time.monotonic()
 
+    def _link_clock(self) -> float:
+        """Link loss is judged on sim time in lockstep (a stalled machine is a paused simulation, not a
+        lost link), on monotonic time otherwise."""
+        return self._lockstep_t_s if self.lockstep else time.monotonic()
+
     def _autopilot_heartbeat(self, msg: Any) -> None:
         if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
             self.stats["other_autopilot"] += 1
             return
-        outage = self.watch.heard(time.monotonic())
+        outage = self.watch.heard(self._link_clock())
         if self.handler is None:
             self._lock_autopilot(msg)
         if outage is not None:
@@ -425,6 +433,8 @@ class Daemon:
         if not self._limits_checked and self.handler is not None and self.params.done:
             self._check_limits()
         if self.lockstep:
+            if self.watch.poll(self._link_clock()):
+                self._link_lost()
             self._check_own_state()
         batch = self.tracks.take()
         if self.flight.phase is F.WAITING and not self._acquire(now_s):
@@ -528,21 +538,38 @@ class Daemon:
             self._download_mission()
 
     def _start_when_ready(self, now_s: float) -> None:
-        """Arm and start the uploaded route once the autopilot's pre-arm checks pass (or after READY_WAIT_S:
-        then a refused ARM is escalated like any command)."""
+        """Arm the uploaded route's vehicle once the autopilot's pre-arm checks pass; MISSION_START follows
+        the *confirmed* arming (``_started_arming``): ArduCopter takes a MISSION_START that arrives while
+        disarmed as a mode change to AUTO, and a vehicle armed after that never takes off."""
         since = self._start_pending_since
-        if since is None or self.handler is None:
+        if since is None or self.handler is None or self.confirm.busy or self._timer() < self._arm_retry_at:
             return
         ready = self.own.prearm_ok is not False
         if not ready and self._timer() - since < READY_WAIT_S:
             return
-        self._start_pending_since = None
-        start = [
-            self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-            self.handler.command_long(M.MAV_CMD_MISSION_START, 0),
-        ]
-        for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, now_s):
+        arm = [self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)]
+        for msg in self.confirm.submit(ARMING, arm, self._timer(), None, None, now_s):
             self._send(msg)
+
+    def _started_arming(self, o: Outcome) -> bool:
+        """The departure's ARM and MISSION_START outcomes: after the ARM, the start; a refusal of either
+        arms and starts again ARM_RETRY_S later until READY_WAIT_S is spent — an autopilot refuses for a
+        while after its pre-arm bit is set (ArduCopter: "Mode change to AUTO failed: requires position"
+        until its EKF uses GPS). True: handled here; a final outcome is reported as usual."""
+        since = self._start_pending_since
+        if o.label not in (ARMING, MISSION_START) or since is None or self.handler is None:
+            return False
+        if o.executed and o.label == ARMING:
+            start = [self.handler.command_long(M.MAV_CMD_MISSION_START, 0)]
+            for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now()):
+                self._send(msg)
+            return True
+        if not o.executed and self._timer() - since < READY_WAIT_S:
+            self.stats[f"{o.label.replace(' ', '_')}_refused"] += 1
+            self._arm_retry_at = self._timer() + ARM_RETRY_S
+            return True
+        self._start_pending_since = None
+        return False
 
     # ------------------------------------------------------------------ health
     def _check_own_state(self) -> None:
@@ -646,9 +673,9 @@ class Daemon:
         self._last_setpoint_s = now_s
 
     def _outcome(self, o: Outcome | None) -> None:
-        if o is None:
+        if o is None or self._started_arming(o):
             return
-        phase = "ground" if o.label == MISSION_START else self.engine.phase.value
+        phase = "ground" if o.label in (MISSION_START, ARMING) else self.engine.phase.value
         status = "executed" if o.executed else "failed"
         o = dataclasses.replace(o, t_s=self._now())  # reported on the autopilot's clock
         self._event(o.t_s, phase, o.label, o.track, o.detail, status=status, requested_t_s=round(o.requested_s, 3))

@@ -55,6 +55,7 @@ class Emitter:
         system: int = 1,
         truth: IO[str] | None = None,
         until_landed: bool = False,
+        until_passed: bool = False,
     ) -> None:
         self.islands = islands
         self.follower = follower
@@ -64,6 +65,7 @@ class Emitter:
         self.own = OwnTracker(self.frame)
         self.truth = truth
         self.until_landed = until_landed
+        self.until_passed = until_passed
         self.stats: Counter[str] = Counter()
         self.done = asyncio.Event()
         self._to_links: list[Link] = []
@@ -141,6 +143,8 @@ class Emitter:
                     "landed": not airborne}  # fmt: skip
             self.truth.write(json.dumps(line) + "\n")
         self._was_airborne |= airborne
+        if self.until_passed and self.follower.passed(pos, vel):
+            self.done.set()
         if self.until_landed and self._was_airborne and not airborne:
             self._landed_at = o.t_s if self._landed_at is None else self._landed_at
             if o.t_s - self._landed_at >= LANDED_LINGER_S:
@@ -161,6 +165,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--system", type=int, default=1, help="MAVLink system id of the emitter (component 156)")
     p.add_argument("--truth", type=Path, default=None, help="ground truth, JSON lines (the SITL's format)")
     p.add_argument("--until-landed", action="store_true", help="stop once the vehicle has flown and landed")
+    p.add_argument(
+        "--until-passed",
+        action="store_true",
+        help="stop once every intruder has appeared and passed (opening, beyond 3 km): a baseline's CPA",
+    )
     p.add_argument("--islands", type=Path, default=None)
     p.set_defaults(func=main)
 
@@ -175,7 +184,7 @@ def main(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as files:
         truth = files.enter_context(args.truth.open("w", buffering=1)) if args.truth else None
         emitter = Emitter(islands, follower, to, ownship, system=args.system, truth=truth,
-                          until_landed=args.until_landed)  # fmt: skip
+                          until_landed=args.until_landed, until_passed=args.until_passed)  # fmt: skip
 
         async def run() -> None:
             task = asyncio.create_task(emitter.run(), name="emitter")

@@ -28,10 +28,14 @@ def connect(url: str, timeout_s: float = 30.0) -> Any:
     ep = parse_endpoint(url)
     spelled = f"{ep.kind}:{ep.host}:{ep.port}" if ep.kind in ("tcp", "udpin", "udpout") else str(ep)
     conn = mavutil.mavlink_connection(spelled, source_system=255, source_component=190, autoreconnect=True)
-    hb = conn.wait_heartbeat(timeout=timeout_s)
-    if hb is None:
-        raise GcsError(f"{url}: no HEARTBEAT within {timeout_s:.0f} s")
-    return conn
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:  # the autopilot's, not any component's (PX4 has several)
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if hb is not None and hb.autopilot != M.MAV_AUTOPILOT_INVALID:
+            conn.target_system, conn.target_component = hb.get_srcSystem(), hb.get_srcComponent()
+            return conn
+    conn.close()
+    raise GcsError(f"{url}: no autopilot HEARTBEAT within {timeout_s:.0f} s")
 
 
 def set_params(conn: Any, params: dict[str, float], timeout_s: float = 20.0) -> None:
@@ -69,31 +73,36 @@ def upload(conn: Any, items: list[RouteItem], timeout_s: float = 30.0) -> None:
 
 
 def _command(conn: Any, cmd: int, *p: float, timeout_s: float = 3.0) -> int:
+    """Send and wait for the ACK; the autopilot's STATUSTEXT meanwhile (its reasons) goes to the log."""
     params = [*p, 0, 0, 0, 0, 0, 0, 0][:7]
     conn.mav.command_long_send(conn.target_system, conn.target_component, cmd, 0, *params)
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-        if ack is not None and ack.command == cmd:
-            return int(ack.result)
+        msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=0.5)
+        if msg is not None and msg.get_type() == "STATUSTEXT":
+            _log.info("autopilot says: %s", msg.text)
+        elif msg is not None and msg.command == cmd:
+            return int(msg.result)
     return -1
 
 
 def arm_and_start(conn: Any, timeout_s: float = 120.0) -> None:
-    """Arm once the pre-arm checks pass (re-tried: an EKF settling answers DENIED), then MISSION_START."""
+    """Arm once the pre-arm checks pass (re-tried: an EKF still settling answers DENIED), then MISSION_START;
+    a refused start arms and starts again (seen once on a loaded machine: FAILED right after arming)."""
     end = time.monotonic() + timeout_s
-    result = -1
+    arm = start = -1
     while time.monotonic() < end:
-        result = _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        if result == M.MAV_RESULT_ACCEPTED:
-            break
+        arm = _command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if arm != M.MAV_RESULT_ACCEPTED:
+            time.sleep(1.0)
+            continue
+        start = _command(conn, M.MAV_CMD_MISSION_START, 0)
+        if start == M.MAV_RESULT_ACCEPTED:
+            _log.info("mission started")
+            return
+        _log.warning("MISSION_START answered MAV_RESULT %d: arming and starting again", start)
         time.sleep(1.0)
-    else:
-        raise GcsError(f"arming refused (MAV_RESULT {result}) for {timeout_s:.0f} s")
-    result = _command(conn, M.MAV_CMD_MISSION_START, 0)
-    if result != M.MAV_RESULT_ACCEPTED:
-        raise GcsError(f"MISSION_START refused (MAV_RESULT {result})")
-    _log.info("mission started")
+    raise GcsError(f"no mission start within {timeout_s:.0f} s (last ARM result {arm}, MISSION_START {start})")
 
 
 def fly_mission(url: str, items: list[RouteItem], params: dict[str, float] | None = None) -> None:

@@ -10,7 +10,9 @@ import argparse
 import asyncio
 import json
 import math
+import signal
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -279,6 +281,9 @@ def main(args: argparse.Namespace) -> int:
     islands = load_islands()
     if args.stack is not None:
         from uamcas_mav.tools.run_stack import fly_on_stack  # imports this module: here, not at the top
+
+        # SIGTERM unwinds like Ctrl-C, so the stack, the daemon and the emitter are stopped by their PIDs
+        signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
 
         result = fly_on_stack(islands, args.scenario, args.config, args.stack, cas=not args.no_cas,
                               gcs_start=args.gcs_start, seed=args.seed, speedup=args.speedup,

@@ -11,6 +11,9 @@ Who starts the flight: the daemon's own departure (``--depart-at``, default), or
 a ground station (pymavlink) that uploads and starts the mission while the daemon only watches and
 acquires the flight at take-off. Without CAS the ground station always starts it.
 
+``until_passed`` ends the flight once the encounter is over (a baseline without CAS needs its CPA,
+not the landing): then there is no destination and no flight time.
+
 ``air_delay_s`` needs a reference flight on the same stack (the real vehicle does not fly the
 configuration's speeds, so the in-process reference would not do): pass ``reference_s``, the flight
 time of the same route without CAS; otherwise it is null.
@@ -53,6 +56,7 @@ def fly_on_stack(
     workdir: Path | None = None,
     reference_s: float | None = None,
     traffic: Traffic = "autopilot",
+    until_passed: bool = False,
 ) -> dict[str, Any]:
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix=f"uamcas-run-{stack}-"))
@@ -83,7 +87,7 @@ def fly_on_stack(
             _wait_listening(work / "daemon.log", procs[-1])
         emit = ["emit", str(scenario_path), *(a for u in to for a in ("--to", u)), "--ownship", sp.traffic_in_url,
                 "--config", configuration, "--seed", str(seed), "--system", str(sp.system), "--truth", str(truth),
-                "--until-landed"]  # fmt: skip
+                "--until-passed" if until_passed else "--until-landed"]  # fmt: skip
         emitter = _start(emit, work / "emit.log")
         procs.append(emitter)
         _wait_text(work / "emit.log", READY, emitter)
@@ -91,7 +95,7 @@ def fly_on_stack(
             items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
             gcs.fly_mission(sp.gcs_url if cas or stack != "px4" else sp.daemon_url, items)
         try:
-            emitter.wait(timeout=MAX_FLIGHT_SIM_S / speedup + 120)
+            emitter.wait(timeout=3 * MAX_FLIGHT_SIM_S / speedup + 120)  # a loaded machine runs a stack slower
         except subprocess.TimeoutExpired:
             raise UamcasError(f"{stack}: no landing within {MAX_FLIGHT_SIM_S:.0f} s of flight; see {work}") from None
     finally:
