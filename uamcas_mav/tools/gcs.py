@@ -39,20 +39,20 @@ def connect(url: str, timeout_s: float = 30.0) -> Any:
 
 
 def set_params(conn: Any, params: dict[str, float], timeout_s: float = 20.0) -> None:
-    """PARAM_SET each, until the autopilot echoes its PARAM_VALUE (re-sent every second)."""
-    todo = dict(params)
+    """PARAM_SET one at a time, in order (a stack may clamp one parameter to another's value), each until
+    the autopilot echoes it in a PARAM_VALUE (re-sent every second)."""
     end = time.monotonic() + timeout_s
-    while todo and time.monotonic() < end:
-        for name, value in todo.items():
+    for name, value in params.items():
+        while True:
+            if time.monotonic() > end:
+                raise GcsError(f"parameter {name} = {value} not taken within {timeout_s:.0f} s")
             conn.mav.param_set_send(conn.target_system, conn.target_component, name.encode(), float(value),
                                     M.MAV_PARAM_TYPE_REAL32)  # fmt: skip
-        until = time.monotonic() + 1.0
-        while todo and time.monotonic() < until:
-            msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
-            if msg is not None and msg.param_id in todo and abs(msg.param_value - todo[msg.param_id]) < 1e-3:
-                del todo[msg.param_id]
-    if todo:
-        raise GcsError(f"parameters not taken: {sorted(todo)}")
+            msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0)
+            while msg is not None and msg.param_id != name:
+                msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
+            if msg is not None and abs(msg.param_value - value) < 1e-3 * max(1.0, abs(value)):
+                break
 
 
 def upload(conn: Any, items: list[RouteItem], timeout_s: float = 30.0) -> None:

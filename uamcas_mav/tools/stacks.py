@@ -80,7 +80,8 @@ def vehicle_params(stack: Stack, islands: Islands, configuration: str) -> dict[s
         # SIH's quad (1 kg, linear drag SIH_KDV 1 N per m/s) balances its 45 deg tilt at 9.8 m/s: a third
         # of that drag lets it cruise at MPC_XY_VEL_MAX's 20 m/s, closer to an air taxi
         "SIH_KDV": PX4_SIH_KDV,
-        "MPC_XY_CRUISE": min(c.cruise_m_s, PX4_XY_MAX_M_S), "MPC_XY_VEL_MAX": PX4_XY_MAX_M_S,
+        "MPC_XY_VEL_MAX": PX4_XY_MAX_M_S, "MPC_XY_CRUISE": min(c.cruise_m_s, PX4_XY_MAX_M_S),  # max first: PX4
+        # clamps a cruise above the current maximum
         "MPC_Z_VEL_MAX_UP": c.climb_m_s, "MPC_Z_V_AUTO_UP": c.climb_m_s, "MPC_TKO_SPEED": c.climb_m_s,
         "MPC_Z_VEL_MAX_DN": c.descent_m_s, "MPC_Z_V_AUTO_DN": c.descent_m_s, "MPC_LAND_SPEED": 1.0,
     }  # fmt: skip
