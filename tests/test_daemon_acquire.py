@@ -228,3 +228,15 @@ def test_follower_shows_nothing_before_the_flight_and_repeats_with_its_seed(isla
                for k in range(1, 50)]  # fmt: skip
         runs.append((out, f.placed))
     assert runs[0] == runs[1]
+
+
+def test_streams_a_stack_floods_with_are_turned_off_first() -> None:
+    s = StreamManager(mav(), (1, 1))
+    s.unwanted = (M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_ODOMETRY)
+    out = s.start(0.0)
+    assert int(out[0].param1) == M.MAVLINK_MSG_ID_HIGHRES_IMU and out[0].param2 == -1  # off
+    _, out = s.on_ack(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_RESULT_ACCEPTED, 0.1)
+    assert int(out[0].param1) == M.MAVLINK_MSG_ID_ODOMETRY and out[0].param2 == -1
+    _, out = s.on_ack(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_RESULT_DENIED, 0.2)
+    assert interval_of(out[0]) == WANTED[0].msg_id and out[0].param2 > 0  # then what it needs
+    assert s.stats["unwanted_off"] == 1 and s.stats["unwanted_refused"] == 1

@@ -36,6 +36,7 @@ def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
     assert result["destination"] == "V2"
 
 
+@pytest.mark.realstack(wall_s=130)
 def test_arducopter_gcs_starts_the_flight_and_the_daemon_acquires_and_avoids(islands, tmp_path) -> None:
     require_stack("ardupilot")
     r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", gcs_start=True,
@@ -44,6 +45,7 @@ def test_arducopter_gcs_starts_the_flight_and_the_daemon_acquires_and_avoids(isl
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
 
 
+@pytest.mark.realstack(wall_s=130)
 def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> None:
     require_stack("ardupilot")
     r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path)
@@ -51,6 +53,7 @@ def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> No
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
 
 
+@pytest.mark.realstack(wall_s=260)
 def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None:
     require_stack("px4")
     r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", speedup=SPEEDUP["px4"], workdir=tmp_path)
@@ -59,6 +62,7 @@ def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None
 
 @pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("px4", "multicopter"),
                                                ("quadplane", "tilt_rotor")])  # fmt: skip
+@pytest.mark.realstack(wall_s=60)
 def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
     """The baseline: a ground station starts the route, nobody avoids; flown until the encounter is over."""
     require_stack(stack)
@@ -68,6 +72,7 @@ def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
 
 
+@pytest.mark.realstack(wall_s=75)
 def test_quadplane_turns_right_and_resumes_with_traffic_from_both_inputs(islands, tmp_path) -> None:
     """Tilt-rotor on ArduPlane's QuadPlane (Q_GUIDED_MODE 1). The SITL QuadPlane cruises at 34 m/s, not the
     tilt-rotor's 67.1 m/s, so the 45 deg turn clears the 1,380 m warning envelope by about 15-25 m only
@@ -83,6 +88,7 @@ def test_quadplane_turns_right_and_resumes_with_traffic_from_both_inputs(islands
     assert any(a.startswith("vehicle limit") for a in actions(r))  # 34 m/s vs 67.1 assumed: said, not found out
 
 
+@pytest.mark.realstack(wall_s=65)
 def test_quadplane_diverts_to_v3_and_lands_there_in_qland(islands, tmp_path) -> None:
     """Scenario 5 with the drone appearing only 45 s before the meeting: inside the caution envelope at
     once, the turn cannot clear the warning envelope, the emergency turn follows and the flight diverts

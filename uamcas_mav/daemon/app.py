@@ -349,6 +349,7 @@ class Daemon:
         )
         self.authority = Authority(self.handler)
         self.streams.target = self.params.target = self.missions.target = target
+        self.streams.unwanted = self.handler.unwanted_streams
         _log.info("autopilot: %s (system %d, MAV_TYPE %d)", self.handler.name, sysid, msg.type)
         self._event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
         self._request_streams()
@@ -560,8 +561,10 @@ class Daemon:
         if o.label not in (ARMING, MISSION_START) or since is None or self.handler is None:
             return False
         if o.executed and o.label == ARMING:
+            # once: a re-sent start can find the vehicle disarmed (ArduCopter disarms 10 s after an arming
+            # without take-off) and switch it to AUTO on the ground, where it can no longer be armed
             start = [self.handler.command_long(M.MAV_CMD_MISSION_START, 0)]
-            for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now()):
+            for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now(), 1):
                 self._send(msg)
             return True
         if not o.executed and self._timer() - since < READY_WAIT_S:

@@ -32,6 +32,7 @@ class Group:
     track: int | None
     open: list[Command]
     item: Any = None  # what the commands execute (a manoeuvre), handed back in the outcome
+    max_attempts: int = MAX_ATTEMPTS
     done: list[Command] = field(default_factory=list)
     modes: list[int] = field(default_factory=list)
 
@@ -67,14 +68,16 @@ class CommandTracker:
         track: int | None,
         item: Any = None,
         requested_t_s: float | None = None,
+        max_attempts: int = MAX_ATTEMPTS,
     ) -> list[Any]:
         """Start a manoeuvre; returns the messages to send now. ``now_s`` is the time-out clock;
-        ``requested_t_s`` (default ``now_s``) the time to report the request at."""
+        ``requested_t_s`` (default ``now_s``) the time to report the request at; ``max_attempts`` 1 for
+        a command whose re-send could do harm (a MISSION_START that finds the vehicle disarmed)."""
         if self._group is not None:
             self.stats["superseded"] += 1
         acked = [c for c in commands if c.command >= 0]
         req = now_s if requested_t_s is None else requested_t_s
-        self._group = Group(label, req, track, acked, item) if acked else None
+        self._group = Group(label, req, track, acked, item, max_attempts) if acked else None
         self._due = {c.command: (now_s + ACK_TIMEOUT_S, 1) for c in acked}
         self._why = {}
         self.stats["commands_sent"] += len(acked)
@@ -100,7 +103,7 @@ class CommandTracker:
             name = RESULT_NAME.get(result, str(result))
             self.stats[f"rejected_{name}"] += 1
             self._why[command] = name
-            if attempts >= MAX_ATTEMPTS:
+            if attempts >= g.max_attempts:
                 return self._fail(g, now_s, command, attempts)
             self._due[command] = (now_s + RETRY_BACKOFF_S, attempts)
             return None
@@ -125,7 +128,7 @@ class CommandTracker:
             if c.command not in self._why:
                 self.stats["ack_timeout"] += 1
                 self._why[c.command] = "no COMMAND_ACK"
-            if attempts >= MAX_ATTEMPTS:
+            if attempts >= g.max_attempts:
                 return resend, self._fail(g, now_s, c.command, attempts)
             del self._why[c.command]
             if hasattr(c.msg, "confirmation"):

@@ -74,6 +74,10 @@ class StreamManager:
         self.mav = mav
         self.target = target
         self.streams = {w.msg_id: StreamState(w) for w in wanted}
+        #: streams a stack sends unasked that the daemon does not use, turned off first (interval -1):
+        #: PX4's onboard link sends ~550 messages per sim second, and at 10x that flood delays the
+        #: daemon's mission-protocol replies past PX4's own time-outs
+        self.unwanted: tuple[int, ...] = ()
         self._queue: list[int] = []  # message ids waiting for their request (-1: HOME_POSITION once)
         self._inflight: tuple[int, float] | None = None  # (message id, sent at)
         self._groups_requested: set[int] = set()
@@ -83,7 +87,7 @@ class StreamManager:
     # ------------------------------------------------------------------ requests
     def start(self, now_s: float) -> list[Any]:
         """Ask for everything (again): first contact, a reconnect, a reboot."""
-        self._queue = [*self.streams, -1]
+        self._queue = [*(-2 - m for m in self.unwanted), *self.streams, -1]
         self.started_s = now_s
         self._inflight = None
         self._groups_requested.clear()
@@ -99,6 +103,9 @@ class StreamManager:
         self._inflight = (msg_id, now_s)
         if msg_id == -1:
             return [self._command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION, 0)]
+        if msg_id <= -2:  # an unwanted stream: off
+            self.stats["unwanted_off_requests"] += 1
+            return [self._command(M.MAV_CMD_SET_MESSAGE_INTERVAL, -2 - msg_id, -1)]
         s = self.streams[msg_id]
         s.attempts += 1
         s.requested_s = now_s
@@ -114,7 +121,7 @@ class StreamManager:
         if command not in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE) or self._inflight is None:
             return False, []
         msg_id, _ = self._inflight
-        if (msg_id == -1) != (command == M.MAV_CMD_REQUEST_MESSAGE):
+        if (msg_id == -1) != (command == M.MAV_CMD_REQUEST_MESSAGE) and msg_id > -2:
             self.stats["ack_unmatched"] += 1
             return True, []
         if result == M.MAV_RESULT_IN_PROGRESS:
@@ -123,6 +130,9 @@ class StreamManager:
         self._queue.pop(0)
         if msg_id == -1:
             self.stats["home_requested" if result == M.MAV_RESULT_ACCEPTED else "home_refused"] += 1
+            return True, self._next(now_s)
+        if msg_id <= -2:
+            self.stats["unwanted_off" if result == M.MAV_RESULT_ACCEPTED else "unwanted_refused"] += 1
             return True, self._next(now_s)
         s = self.streams[msg_id]
         out: list[Any] = []
@@ -154,9 +164,9 @@ class StreamManager:
             msg_id, _ = self._inflight
             self._inflight = None
             self.stats["ack_timeout"] += 1
-            if msg_id == -1 or self.streams[msg_id].attempts >= MAX_ATTEMPTS:
+            if msg_id < 0 or self.streams[msg_id].attempts >= MAX_ATTEMPTS:
                 self._queue.pop(0)
-                if msg_id != -1:
+                if msg_id >= 0:
                     out += self._fallback(self.streams[msg_id])
             out += self._next(now_s)
         for s in self.streams.values():

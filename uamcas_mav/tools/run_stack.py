@@ -106,6 +106,7 @@ def fly_on_stack(
     ev = [json.loads(line) for line in events.read_text().splitlines()] if events.exists() else []
     result = metrics(islands, scenario, configuration, cas, seed, samples, ev)
     result.update(_stack_keys(sp, result, reference_s, time.monotonic() - started, ev))
+    (work / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     return result
 
 

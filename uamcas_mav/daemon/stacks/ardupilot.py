@@ -59,6 +59,7 @@ class ArduPilotHandler:
         self.name = "ArduPlane/QuadPlane" if self.plane else "ArduCopter"
         self.guided, self.auto, self.land, self.avoid_adsb = PLANE if self.plane else COPTER
         self.convention = "ardupilot_vtol" if self.plane else "ardupilot"
+        self.unwanted_streams: tuple[int, ...] = ()  # a stock ArduPilot port sends nothing unasked
         self.limits = PLANE_LIMITS if self.plane else COPTER_LIMITS
         self._names = mavutil.mode_mapping_bynumber(1 if self.plane else 2)
         self.target = target

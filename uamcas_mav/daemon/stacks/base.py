@@ -38,6 +38,7 @@ class StackHandler(Protocol):
     auto: int  # the mission mode
     convention: Convention  # how a route is written as this stack's mission
     limits: tuple[LimitParam, ...]  # the parameters that hold its speed limits
+    unwanted_streams: tuple[int, ...]  # high-rate streams it sends unasked that the daemon turns off
 
     def commands(self, m: Manoeuvre, own: OwnTracker) -> list[Command]: ...
     def land_here(self) -> list[Command]: ...

@@ -50,6 +50,12 @@ class Px4Handler:
     guided = OFFBOARD
     auto = MISSION
     convention = "px4"
+    #: what PX4's onboard link streams unasked at high rates and the daemon does not use (turned off)
+    unwanted_streams = (
+        M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_ODOMETRY, M.MAVLINK_MSG_ID_ALTITUDE, M.MAVLINK_MSG_ID_DISTANCE_SENSOR,
+        M.MAVLINK_MSG_ID_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+    )  # fmt: skip
     limits = (
         LimitParam("cruise_m_s", ("MPC_XY_CRUISE",), 1.0),
         LimitParam("climb_m_s", ("MPC_Z_VEL_MAX_UP",), 1.0),
