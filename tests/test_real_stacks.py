@@ -53,23 +53,33 @@ def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> No
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
 
 
-@pytest.mark.realstack(wall_s=260)
+@pytest.mark.realstack(wall_s=480)
+@pytest.mark.xdist_group("px4")  # the PX4 flights one after the other: PX4 starved of CPU times its protocols out
 def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None:
     require_stack("px4")
     r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", speedup=SPEEDUP["px4"], workdir=tmp_path)
     assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover")
 
 
-@pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("px4", "multicopter"),
-                                               ("quadplane", "tilt_rotor")])  # fmt: skip
-@pytest.mark.realstack(wall_s=60)
-def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
+def _baseline(islands, tmp_path, stack, config) -> None:
     """The baseline: a ground station starts the route, nobody avoids; flown until the encounter is over."""
     require_stack(stack)
     r = fly_on_stack(islands, SCENARIO_5, config, stack, cas=False, until_passed=True, speedup=SPEEDUP[stack],
                      workdir=tmp_path)  # fmt: skip
     assert r["events"] == [] and r["cpa_m"] is not None
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
+
+
+@pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("quadplane", "tilt_rotor")])
+@pytest.mark.realstack(wall_s=60)
+def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
+    _baseline(islands, tmp_path, stack, config)
+
+
+@pytest.mark.realstack(wall_s=220)
+@pytest.mark.xdist_group("px4")
+def test_without_cas_the_drone_hits_px4(islands, tmp_path) -> None:
+    _baseline(islands, tmp_path, "px4", "multicopter")
 
 
 @pytest.mark.realstack(wall_s=75)

@@ -94,10 +94,7 @@ def fly_on_stack(
         if not cas or gcs_start:
             items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
             gcs.fly_mission(sp.gcs_url if cas or stack != "px4" else sp.daemon_url, items)
-        try:
-            emitter.wait(timeout=3 * MAX_FLIGHT_SIM_S / speedup + 120)  # a loaded machine runs a stack slower
-        except subprocess.TimeoutExpired:
-            raise UamcasError(f"{stack}: no landing within {MAX_FLIGHT_SIM_S:.0f} s of flight; see {work}") from None
+        _wait_flight(emitter, work / "daemon.log" if cas else None, 2 * MAX_FLIGHT_SIM_S / speedup + 120, work)
     finally:
         for p in reversed(procs):
             stop(p)
@@ -108,6 +105,22 @@ def fly_on_stack(
     result.update(_stack_keys(sp, result, reference_s, time.monotonic() - started, ev))
     (work / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+#: daemon log lines after which the flight will not happen: give up at once, not at the time-out
+NO_FLIGHT = ("mission upload refused", "mission start MISSION_START", "arming COMPONENT_ARM_DISARM", "flight postponed")
+
+
+def _wait_flight(emitter: subprocess.Popen, daemon_log: Path | None, timeout_s: float, work: Path) -> None:
+    """Until the emitter has seen the landing (or the encounter pass); a loaded machine runs a stack
+    slower than its speed-up, hence the margin."""
+    end = time.monotonic() + timeout_s
+    while emitter.poll() is None:
+        if time.monotonic() > end:
+            raise UamcasError(f"no landing within {timeout_s:.0f} s of wall time; see {work}")
+        if daemon_log is not None and any(s in daemon_log.read_text() for s in NO_FLIGHT):
+            raise UamcasError(f"the flight did not start; see {daemon_log}")
+        time.sleep(2.0)
 
 
 def _stack_keys(
