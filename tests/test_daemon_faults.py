@@ -31,7 +31,7 @@ from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 
-SPEEDUP = 40.0
+SPEEDUP = 20.0  # 40x flaked once beside the real-stack flights (a resume after a restart flown late)
 CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, lands at V2
 
 
@@ -207,7 +207,7 @@ def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
         with process(sitl_args(proxy.port, CONFIG, SPEEDUP, "--until-landed"), tmp_path / "sitl.log") as sitl:
             with process(daemon_args(dport, CONFIG, first, "--depart-at", "0"), tmp_path / "first.log") as a:
                 wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
-                time.sleep(2.0)  # about 80 s into the flight
+                time.sleep(4.0)  # about 80 s into the flight
                 os.kill(a.pid, 9)  # a crash, not a clean stop
                 a.wait()
             with process(daemon_args(dport, CONFIG, second), tmp_path / "second.log") as b:

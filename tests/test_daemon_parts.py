@@ -183,3 +183,15 @@ async def test_serial_link_over_a_pty() -> None:
 
 def test_mode_names_match_pymavlink() -> None:
     assert mavutil.mode_mapping_bynumber(M.MAV_TYPE_DODECAROTOR)[4] == "GUIDED"
+
+
+def test_ardupilot_resume_never_sends_the_vehicle_back_to_the_take_off(islands, own) -> None:
+    h = ArduPilotHandler(Codec(1, 196).mav, islands.geography.frame, M.MAV_TYPE_DODECAROTOR)
+    resume = [roundtrip(c.msg) for c in h.commands(ResumeRoute(0.0, None, "clear"), own)]
+    assert [r.command for r in resume] == [M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_DO_SET_MODE]
+    assert resume[0].param1 == 4  # the item that was active
+    for seq in (-1, 0, 1):  # unknown (no MISSION_CURRENT yet), home, the take-off: AUTO alone
+        own.mission_seq = seq
+        assert [roundtrip(c.msg).command for c in h.commands(ResumeRoute(0.0, None, "clear"), own)] == [
+            M.MAV_CMD_DO_SET_MODE
+        ]

@@ -58,7 +58,7 @@ class OwnTracker:
     mode: int = -1
     armed: bool = False
     landed_state: int | None = None  # EXTENDED_SYS_STATE, when the stack sends it
-    mission_seq: int = 0
+    mission_seq: int = -1  # MISSION_CURRENT.seq; -1 until one has come
     mission_total: int | None = None  # MISSION_CURRENT.total (MAVLink 2 extension), when sent
     mission_id: int = 0  # MISSION_CURRENT.mission_id: changes with every new mission (0: not sent)
     prearm_ok: bool | None = None  # SYS_STATUS pre-arm check bit, where the stack reports it

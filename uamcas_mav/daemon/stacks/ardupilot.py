@@ -99,6 +99,10 @@ class ArduPilotHandler:
         if isinstance(m, DivertTo):
             return self._goto(m.lat_deg, m.lon_deg, alt)
         if isinstance(m, ResumeRoute):
+            # the item that was active, once it is known and past the take-off: a resume must never send the
+            # vehicle back to item 1 (the take-off at V1); AUTO alone resumes ArduPilot's current item
+            if own.mission_seq < 2:
+                return [self._mode(self.auto)]
             return [self.command_long(M.MAV_CMD_DO_SET_MISSION_CURRENT, own.mission_seq), self._mode(self.auto)]
         raise TypeError(f"not an airborne manoeuvre: {m!r}")
 
