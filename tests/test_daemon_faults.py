@@ -189,7 +189,9 @@ def test_pilot_mode_change_stops_commanding(tmp_path) -> None:
         proxy.sitl_side.sendto(gcs.encode(loiter), proxy.sitl_addr)
         wait_for(lambda: log_has(tmp_path / "daemon.log", "UAM-CAS stops commanding"), 20, "the hand-over")
 
-    proxy, logs = fly(tmp_path, during=take_over, until_landed=False, daemon_extra=("--depart-at", "0"))
+    # the SITL's run ends at 700 s of sim time (the hand-over is at about 400 s): 35 s of wall time at 20x
+    proxy, logs = fly(tmp_path, during=take_over, until_landed=False, daemon_extra=("--depart-at", "0"),
+                      sitl_extra=("--duration", "700"))  # fmt: skip
     ev = events(logs)
     hand = next(e for e in ev if e["action"] == "pilot has control")
     assert "QLOITER" in hand["detail"]
