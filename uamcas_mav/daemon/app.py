@@ -431,8 +431,7 @@ class Daemon:
             self._statustext(M.MAV_SEVERITY_ERROR, f"UAM-CAS: {note}")
         for r in self.streams.poll(self._timer()) + self.params.poll(self._timer()):
             self._send(r)
-        if not self._limits_checked and self.handler is not None and self.params.done:
-            self._check_limits()
+        self._check_limits()  # once, when every parameter has been answered or given up
         if self.lockstep:
             if self.watch.poll(self._link_clock()):
                 self._link_lost()

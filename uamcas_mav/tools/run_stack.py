@@ -34,8 +34,8 @@ from uamcas_mav.mavlink.route_mission import Convention, route_mission, stack_mi
 from uamcas_mav.scenario import load_scenario
 from uamcas_mav.tools import gcs
 from uamcas_mav.tools.emit import READY
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
-from uamcas_mav.tools.run import _routes, _wait_listening, metrics
+from uamcas_mav.tools.processes import free_udp_port, stop
+from uamcas_mav.tools.run import _routes, _start, _wait_listening, metrics
 from uamcas_mav.tools.stacks import Stack, StackProcess, start_stack, vehicle_params
 
 Traffic = Literal["autopilot", "direct", "both"]
@@ -137,11 +137,6 @@ def _stack_keys(
         "modes": modes,
         "wall_s": round(wall_s, 1),
     }
-
-
-def _start(args: list[str], log: Path) -> subprocess.Popen:
-    with log.open("w") as fh:
-        return start_uamcas(args, fh)
 
 
 def _wait_text(log: Path, text: str, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
