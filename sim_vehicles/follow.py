@@ -56,6 +56,7 @@ class FlightFollower:
         self.rng = np.random.default_rng(seed)
         fixed = iter(intruder_specs(islands, scenario, configuration, scenario.departure_s))
         codes = {name: c.code for name, c in islands.intruders.classes.items()}
+        caution_m = islands.configurations[configuration].envelope.caution_m
         specs: list[IntruderSpec] = []
         self.pending: list[PendingEncounter] = []
         for e in scenario.intruders:
@@ -69,7 +70,7 @@ class FlightFollower:
             lat, lon, course = geo.location_point(p.location)
             lx, ly, _ = geo.frame.to_local(lat, lon, 0.0)
             right = np.array([math.cos(course), -math.sin(course)])
-            meet = np.array([float(lx), float(ly)]) + right * p.miss_m
+            meet = np.array([float(lx), float(ly)]) + right * p.miss_for(caution_m)
             icourse = course + DIRECTION_OFFSET_RAD[p.direction]
             vel = np.array([math.sin(icourse), math.cos(icourse), 0.0]) * p.speed_m_s
             along = along_track_m(np.array([float(lx), float(ly)]), route_xy)
@@ -77,7 +78,9 @@ class FlightFollower:
             hidden = (0.0, 0.0, 0.0)  # appears at math.inf until placed
             behaviour = BEHAVIOURS[e.behaviour]
             specs.append(IntruderSpec(e.track_id, codes[e.class_name], behaviour, math.inf, hidden, hidden))
-        self.intruders = IntruderSet(specs, rng=self.rng)
+        self.intruders = IntruderSet(
+            specs, islands.intruders, caution_m, rng=self.rng
+        )
         self.sensor = DetectionSensor(scenario.sensor, self.rng)
         self._sense_period_s = 1.0 / scenario.sensor.rate_hz
         self._last_t: float | None = None

@@ -1,16 +1,27 @@
 """Intruders as a struct of arrays: ground truth only (the CAS sees them through ``sensor``).
 
-Behaviours (SPEC Island 3):
+Behaviours (SPEC Island 3; parameters in the intruder island, ``[unpredictable]`` and ``[birds]``;
+docs/scenarios.md, "Intruder behaviours"):
 - ``predictable``: keeps its planned straight trajectory.
-- ``unpredictable``: flies its plan until the ownship manoeuvres (its velocity departs from the
-  one it had when the intruder first saw it by more than ``react_m_s``), then keeps closing on
-  the ownship along the line of sight at the closing speed it had, until it is within
-  ``stop_m``; after that it flies straight on. A deliberately adversarial model: the tactical
-  manoeuvre alone does not resolve the conflict, so the emergency branch is reached.
+- ``unpredictable``: flies its plan until it is inside the ownship's caution envelope (times
+  ``pursue_caution_factor``) — when the tactical manoeuvre starts, so that manoeuvre is chosen on
+  the planned geometry — then pursues it whatever the ownship does: each step it takes the heading
+  that brings it closest to an ownship keeping its velocity (within ``lead_limit_s``; the quickest
+  intercept where it is fast enough, otherwise the best miss), at its own speed (at least its
+  class's typical one, at most its top speed), its velocity changing by at most
+  ``accel_m_s2`` per second, matching the ownship's altitude at its class's climb and dive rates.
+  It gives up after ``persistence_s`` of pursuit, or once the ownship is farther than
+  ``give_up_range_m`` and opening, and then flies straight on, level, at its typical speed. So a
+  drone (25 m/s at most) cannot catch an eVTOL that flies away at 30-78 m/s, but it can follow one
+  that hovers or descends.
+- ``erratic`` (birds; SPEC row 14, the bird the system fails against): pursues as an unpredictable
+  intruder does and, whenever it is above the ownship, stoops on it — in the dive its speed limit
+  is the class's ``stoop_m_s`` (a raptor's stoop, far above its level speed) and gravity adds to
+  what it can change its velocity by. A bird above an eVTOL that descends to hover, or turns
+  towards it, can then reach it.
 - ``trajectory``: a CSV trajectory (``sim_vehicles.trajectory``), interpolated in time.
-- Birds, whatever their behaviour, may react once when the ownship comes within the reaction
-  range: dive, climb or no reaction, drawn from the injected generator with the strike-report
-  shares of Island 3 (dive 27 %, climb 17 %, the rest no reaction).
+- Birds not in pursuit react once when the ownship comes within the reaction range: dive, climb or
+  no reaction, drawn from the injected generator with the strike-report shares of the island.
 """
 
 from __future__ import annotations
@@ -21,10 +32,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_vehicles.trajectory import Trajectory
+from uamcas_mav.islands.intruders import Intruders
 
-PREDICTABLE, UNPREDICTABLE, TRAJECTORY = 0, 1, 2
-BEHAVIOURS = {"predictable": PREDICTABLE, "unpredictable": UNPREDICTABLE}
+PREDICTABLE, UNPREDICTABLE, TRAJECTORY, ERRATIC = 0, 1, 2, 3
+BEHAVIOURS = {"predictable": PREDICTABLE, "unpredictable": UNPREDICTABLE, "erratic": ERRATIC}
 BIRD_CODE = 2
+G_M_S2 = 9.81
+STOOP_ABOVE_M = 10.0  # an erratic bird stoops on a target at least this far below it
 
 
 @dataclass
@@ -35,46 +49,45 @@ class IntruderSpec:
     appear_s: float
     position_m: tuple[float, float, float]  # at appear_s
     velocity_m_s: tuple[float, float, float]
-    stop_m: float = 0.0  # unpredictable: stop closing inside this range
     trajectory: Trajectory | None = None  # set for behaviour TRAJECTORY
-
-
-@dataclass(frozen=True)
-class BirdReaction:
-    """Island 3 (bird strike reports): shares of dive / climb, and how hard."""
-
-    range_m: float = 600.0
-    dive_p: float = 0.27
-    climb_p: float = 0.17
-    dive_m_s: float = 6.0
-    climb_m_s: float = 3.0
 
 
 class IntruderSet:
     def __init__(
         self,
         specs: list[IntruderSpec],
-        react_m_s: float = 2.0,
+        model: Intruders,
+        caution_m: float,
         rng: np.random.Generator | None = None,
-        birds: BirdReaction | None = None,
     ) -> None:
+        """``caution_m``: the ownship's caution radius (an unpredictable intruder pursues from inside it)."""
+        self.pursue_range_m = model.pursuit.pursue_caution_factor * caution_m
         self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.birds = birds if birds is not None else BirdReaction()
+        self.pursuit = model.pursuit
+        self.birds = model.birds
         self.trajectories = {i: s.trajectory for i, s in enumerate(specs) if s.trajectory is not None}
         self.reacted = np.zeros(len(specs), bool)
         n = len(specs)
+        by_code = model.by_code()
+        classes = [by_code[s.class_code] for s in specs]
         self.track_id = np.array([s.track_id for s in specs], np.int64)
         self.class_code = np.array([s.class_code for s in specs], np.int64)
         self.behaviour = np.array([s.behaviour for s in specs], np.int64)
         self.appear_s = np.array([s.appear_s for s in specs], float)
         self.pos = np.array([s.position_m for s in specs], float).reshape(n, 3)
         self.vel = np.array([s.velocity_m_s for s in specs], float).reshape(n, 3)
-        self.stop_m = np.array([s.stop_m for s in specs], float)
-        self.react_m_s = react_m_s
+        self.max_speed = np.array([c.max_speed_m_s for c in classes], float)
+        self.typical_speed = np.array([c.typical_speed_m_s for c in classes], float)
+        # a pursuer keeps its own speed (at least its class's typical one, at most its top speed)
+        planned = np.linalg.norm(self.vel[:, :2], axis=1)
+        self.chase_speed = np.minimum(np.maximum(planned, self.typical_speed), self.max_speed)
+        self.accel = np.array([c.accel_m_s2 for c in classes], float)
+        self.climb = np.array([c.climb_m_s for c in classes], float)
+        self.dive = np.array([c.dive_m_s for c in classes], float)
+        self.stoop = np.array([c.stoop_m_s for c in classes], float)
         self.pursuing = np.zeros(n, bool)
-        self.done = np.zeros(n, bool)
-        self.closing_m_s = np.zeros(n)
-        self._own_ref: NDArray[np.float64] | None = None
+        self.done = np.zeros(n, bool)  # gave up: straight on from then
+        self.pursuit_start_s = np.full(n, np.nan)
 
     def active(self, t_s: float) -> NDArray[np.bool_]:
         return self.appear_s <= t_s
@@ -84,27 +97,63 @@ class IntruderSet:
         if self.track_id.shape[0] == 0:
             return
         active = self.active(t_s)
-        unpred = active & (self.behaviour == UNPREDICTABLE) & ~self.done
+        if not self.trajectories and not (self.appear_s <= t_s + dt_s).any():
+            return  # none has appeared, none appears within the step
+        unpred = active & ((self.behaviour == UNPREDICTABLE) | (self.behaviour == ERRATIC)) & ~self.done
         if unpred.any():
-            if self._own_ref is None:
-                self._own_ref = own_vel.copy()
-            rel = own_pos - self.pos
-            rng = np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
-            los = rel / rng[:, None]
-            start = unpred & ~self.pursuing & (np.linalg.norm(own_vel - self._own_ref) > self.react_m_s)
-            if start.any():
-                # Closing speed it had when the ownship manoeuvred: kept from now on.
-                self.closing_m_s[start] = np.maximum(np.einsum("ij,ij->i", self.vel[start] - own_vel, los[start]), 5.0)
-                self.pursuing |= start
-            chase = unpred & self.pursuing
-            self.done |= chase & (rng <= self.stop_m)
-            chase &= ~self.done
-            self.vel[chase] = own_vel + los[chase] * self.closing_m_s[chase, None]
-        self._bird_reactions(active, own_pos)
+            self._pursue(t_s, dt_s, unpred, own_pos, own_vel)
+        self._bird_reactions(active & ~self.pursuing, own_pos)
         flown = np.clip(t_s + dt_s - self.appear_s, 0.0, dt_s)
         self.pos += self.vel * flown[:, None]
         for i, traj in self.trajectories.items():  # CSV intruders: a few, interpolated, not integrated
             self.pos[i], self.vel[i] = traj.at(t_s + dt_s)
+
+    def _pursue(
+        self,
+        t_s: float,
+        dt_s: float,
+        unpred: NDArray[np.bool_],
+        own_pos: NDArray[np.float64],
+        own_vel: NDArray[np.float64],
+    ) -> None:
+        p = self.pursuit
+        rel = own_pos - self.pos
+        start = unpred & ~self.pursuing & (np.linalg.norm(rel, axis=1) <= self.pursue_range_m)
+        self.pursuing |= start
+        self.pursuit_start_s[start] = t_s
+        chase = unpred & self.pursuing
+        if not chase.any():
+            return
+        opening = np.einsum("ij,ij->i", rel, own_vel - self.vel) > 0
+        quit = chase & (
+            (t_s - self.pursuit_start_s >= p.persistence_s)
+            | ((np.linalg.norm(rel, axis=1) > p.give_up_range_m) & opening)
+        )
+        if quit.any():  # straight on, level, at its typical speed, the way it was heading
+            h = np.maximum(np.hypot(self.vel[quit, 0], self.vel[quit, 1]), 1e-9)
+            self.vel[quit, :2] *= (self.typical_speed[quit] / h)[:, None]
+            self.vel[quit, 2] = 0.0
+            self.done |= quit
+            chase &= ~quit
+        idx = np.flatnonzero(chase)
+        if idx.size == 0:
+            return
+        r = rel[idx]
+        stooping = (self.behaviour[idx] == ERRATIC) & (r[:, 2] < -STOOP_ABOVE_M) & (self.stoop[idx] > 0)
+        s = np.where(stooping, self.stoop[idx], self.chase_speed[idx])
+        heading = _seek_heading(r[:, :2], own_vel[:2], self.vel[idx, :2], s, p.lead_limit_s)
+        want_h = np.column_stack([np.sin(heading), np.cos(heading)]) * s[:, None]
+        t_v = np.maximum(np.linalg.norm(r, axis=1) / s, 1.0)
+        dive = np.where(stooping, self.stoop[idx], self.dive[idx])
+        want_z = np.clip((r[:, 2] + own_vel[2] * t_v) / t_v, -dive, self.climb[idx])
+        want = np.column_stack([want_h, want_z])
+        total = np.linalg.norm(want, axis=1)  # a stoop is limited in speed, not per axis
+        want[stooping] *= np.minimum(1.0, s[stooping] / np.maximum(total[stooping], 1e-9))[:, None]
+        dv = want - self.vel[idx]
+        mag = np.linalg.norm(dv, axis=1)
+        limit = np.where(stooping, np.maximum(self.accel[idx], G_M_S2), self.accel[idx]) * dt_s
+        scale = np.where(mag > limit, limit / np.maximum(mag, 1e-12), 1.0)
+        self.vel[idx] += dv * scale[:, None]
 
     def _bird_reactions(self, active: NDArray[np.bool_], own_pos: NDArray[np.float64]) -> None:
         near = active & (self.class_code == BIRD_CODE) & ~self.reacted
@@ -118,3 +167,30 @@ class IntruderSet:
                 self.vel[i, 2] = -self.birds.dive_m_s
             elif u < self.birds.dive_p + self.birds.climb_p:
                 self.vel[i, 2] = self.birds.climb_m_s
+
+
+#: candidate headings of a pursuer, relative to its own (every 10 deg)
+_CANDIDATES_RAD = np.radians(np.arange(-180.0, 180.0, 10.0))
+
+
+def _seek_heading(
+    rel_xy: NDArray[np.float64],
+    own_vel_xy: NDArray[np.float64],
+    vel_xy: NDArray[np.float64],
+    speed: NDArray[np.float64],
+    limit_s: float,
+) -> NDArray[np.float64]:
+    """The heading (rad from north) that brings each pursuer closest to an ownship keeping its
+    velocity, within ``limit_s`` — and soonest among equally close ones: an intercept where the
+    pursuer is fast enough, otherwise the best miss it can make (the mirror image of avoidance).
+    ``rel_xy`` is from the pursuer to the ownship."""
+    own_heading = np.arctan2(vel_xy[:, 0], vel_xy[:, 1])
+    h = own_heading[:, None] + _CANDIDATES_RAD[None, :]  # (n, k)
+    ux, uy = np.sin(h) * speed[:, None], np.cos(h) * speed[:, None]
+    wx, wy = own_vel_xy[0] - ux, own_vel_xy[1] - uy  # the ownship's velocity relative to the pursuer
+    rx, ry = rel_xy[:, 0:1], rel_xy[:, 1:2]
+    w2 = np.maximum(wx**2 + wy**2, 1e-12)
+    t = np.clip(-(rx * wx + ry * wy) / w2, 0.0, limit_s)
+    miss = np.hypot(rx + wx * t, ry + wy * t)
+    score = miss + t  # one metre of miss weighs as one second: among intercepts, the quickest
+    return h[np.arange(h.shape[0]), np.argmin(score, axis=1)]

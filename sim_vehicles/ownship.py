@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from uamcas_mav.core.inputs import OwnState
+from uamcas_mav.geo.polyline import first_ahead
 from uamcas_mav.islands.configurations import Configuration
 
 Mode = Literal["landed", "takeoff", "route", "hover", "heading", "offset", "goto", "land"]
@@ -58,6 +59,7 @@ class Ownship:
         self.target_alt_m = cruise_alt_m
         self.target_course_rad = course
         self.offset_m = 0.0
+        self.offset_leg: tuple[NDArray[np.float64], NDArray[np.float64]] = (np.zeros(2), np.zeros(2))
         self.goto_xy: tuple[float, float] | None = None
         self.land_z_m = ground_z_m
         self.destination_z_m = destination_z_m
@@ -99,7 +101,10 @@ class Ownship:
         self.target_course_rad = course_rad
 
     def fly_offset(self, offset_m: float) -> None:
-        """Fly parallel to the current leg, ``offset_m`` to its right (negative: left)."""
+        """Fly parallel to the current leg, ``offset_m`` to its right (negative: left): a straight path
+        along the leg as it is now (as a guided target on a real stack flies it), until resumed."""
+        if self.mode != "offset":  # an increased offset keeps the same leg
+            self.offset_leg = (self.route[self.wp - 1].copy(), self.route[self.wp].copy())
         self.mode = "offset"
         self.offset_m = offset_m
 
@@ -113,8 +118,14 @@ class Ownship:
             self.target_alt_m = alt_m
 
     def resume(self) -> None:
+        """Back to the route, towards the first waypoint still ahead (a manoeuvre may have carried
+        the ownship abeam of its waypoint or past it: flying back to it would be a U-turn)."""
         self.mode = "route"
         self.target_alt_m = self.cruise_alt_m
+        self._skip_passed_waypoints()
+
+    def _skip_passed_waypoints(self) -> None:
+        self.wp = first_ahead(self.route, self.wp, np.array([self.s.x_m, self.s.y_m]))
 
     @property
     def landed(self) -> bool:
@@ -122,7 +133,12 @@ class Ownship:
 
     def own_state(self) -> OwnState:
         s = self.s
-        b = self.route[self.wp]
+        # where a resume would rejoin: the first waypoint not yet abeam (as the daemon judges it)
+        b = (
+            self.route[first_ahead(self.route, self.wp, np.array([s.x_m, s.y_m]))]
+            if self.mode != "route"
+            else self.route[self.wp]
+        )
         resume = math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
         return OwnState(
             s.t_s,
@@ -177,6 +193,7 @@ class Ownship:
             return self._approach(*self.goto_xy)
         a, b = self.route[self.wp - 1], self.route[self.wp]
         if self.mode == "offset":
+            a, b = self.offset_leg
             leg = math.atan2(b[0] - a[0], b[1] - a[1])
             # Cross-track position, + right of the leg; steer at most 30 deg to reach the offset.
             along = np.array([math.sin(leg), math.cos(leg)])
@@ -214,7 +231,7 @@ class Ownship:
                     self.hover(self.cruise_alt_m)
                 else:
                     self._start_landing(self.destination_z_m)
-            elif not final and d < max(self._turn_lead_m(), 30.0):
+            elif not final and d < max(self._turn_lead_m(), 30.0) and self.mode == "route":
                 self.wp += 1
         elif self.mode == "goto":
             assert self.goto_xy is not None

@@ -44,25 +44,45 @@ def reference_track(islands: Islands, route: str, configuration: str, dt_s: floa
     return own.touchdown_s, np.array(samples)
 
 
-def intruder_specs(islands: Islands, scenario: Scenario, configuration: str, departure_s: float) -> list[IntruderSpec]:
+#: reference flights already flown, by (route, configuration, dt): a caller that flies many scenarios
+#: with the same islands passes one dict to every call (a campaign worker does)
+References = dict[tuple[str, str, float], tuple[float, np.ndarray]]
+
+
+def cached_reference(
+    islands: Islands, route: str, configuration: str, dt_s: float, cache: References | None
+) -> tuple[float, np.ndarray]:
+    key = (route, configuration, dt_s)
+    if cache is None:
+        return reference_track(islands, route, configuration, dt_s)
+    if key not in cache:
+        cache[key] = reference_track(islands, route, configuration, dt_s)
+    return cache[key]
+
+
+def intruder_specs(
+    islands: Islands,
+    scenario: Scenario,
+    configuration: str,
+    departure_s: float,
+    references: References | None = None,
+) -> list[IntruderSpec]:
     geo = islands.geography
     codes = {name: c.code for name, c in islands.intruders.classes.items()}
+    caution_m = islands.configurations[configuration].envelope.caution_m
     specs = []
-    tracks_cache: dict[str, np.ndarray] = {}
     for e in scenario.intruders:
         p = e.placement
         if isinstance(p, Encounter):
             loc = geo.locations[p.location]
-            if loc.route not in tracks_cache:
-                tracks_cache[loc.route] = reference_track(islands, loc.route, configuration)[1]
-            samples = tracks_cache[loc.route]
+            samples = cached_reference(islands, loc.route, configuration, 0.1, references)[1]
             lat, lon, course = geo.location_point(p.location)
             lx, ly, _ = geo.frame.to_local(lat, lon, 0.0)
             k = int(np.argmin(np.hypot(samples[:, 1] - lx, samples[:, 2] - ly)))
             meet_s = departure_s + float(samples[k, 0])
             icourse = course + DIRECTION_OFFSET_RAD[p.direction]
             right = np.array([math.cos(course), -math.sin(course)])
-            meet = np.array([float(lx), float(ly)]) + right * p.miss_m
+            meet = np.array([float(lx), float(ly)]) + right * p.miss_for(caution_m)
             vel = np.array([math.sin(icourse), math.cos(icourse)]) * p.speed_m_s
             start = meet - vel * p.lead_s
             specs.append(

@@ -34,8 +34,13 @@ class DetectionSensor:
         m = self.model
         if intruders.track_id.shape[0] == 0 and not self._pending:
             return _EMPTY
-        seen = intruders.active(t_s) & (np.linalg.norm(intruders.pos - own_pos, axis=1) <= m.range_m)
+        active = intruders.active(t_s)
+        if not active.any() and not self._pending:
+            return _EMPTY  # nothing in the sky yet: no draws, no batch
+        seen = active & (np.linalg.norm(intruders.pos - own_pos, axis=1) <= m.range_m)
         idx = np.flatnonzero(seen)
+        if idx.size == 0 and not self._pending:
+            return _EMPTY
         if m.dropout_p > 0 and idx.size:
             keep = self.rng.random(idx.size) >= m.dropout_p
             self.dropped += int((~keep).sum())

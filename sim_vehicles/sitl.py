@@ -91,7 +91,10 @@ class Sitl:
         self.sensor_codec = Codec(SYSTEM, SENSOR_COMPONENT)
         self.autopilot = Autopilot(islands, configuration, self.ap_codec.mav, system=SYSTEM)
         self.intruders = IntruderSet(
-            intruder_specs(islands, scenario, configuration, scenario.departure_s), rng=self.rng
+            intruder_specs(islands, scenario, configuration, scenario.departure_s),
+            islands.intruders,
+            islands.configurations[configuration].envelope.caution_m,
+            rng=self.rng,
         )
         s = scenario.sensor
         self.sensor = DetectionSensor(s, self.rng)

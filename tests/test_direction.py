@@ -51,7 +51,7 @@ def test_every_shipped_scenario_loads(islands) -> None:
 
 
 def test_shipped_ground_hold_scenario(islands) -> None:
-    scenario = load_scenario(ROOT / "scenarios/ground/01_overhead_drone_hold.toml", islands)
+    scenario = load_scenario(ROOT / "scenarios/ground/02_overhead_hold_300s.toml", islands)
     result = fly(islands, scenario, "vectored_thrust")
     assert [e.action for e in result.events if e.phase == "ground"] == [
         "HoldOnGround until 360 s",

@@ -52,23 +52,17 @@ def test_the_same_run_repeats_exactly(islands, tmp_path) -> None:
 
 SCENARIO_1 = SCENARIO_5.parent / "01_drone_right_predictable.toml"
 SCENARIO_9 = SCENARIO_5.parent / "09_bird_headon_predictable.toml"
-GROUND_1 = SCENARIO_5.parent.parent / "ground/01_overhead_drone_hold.toml"
+GROUND_1 = SCENARIO_5.parent.parent / "ground/02_overhead_hold_300s.toml"
 
 
 @pytest.mark.parametrize("config", CONFIGS)
 def test_scenario1_hovers_for_the_drone_from_the_right(islands, tmp_path, config) -> None:
     r = fly(islands, SCENARIO_1, config, workdir=tmp_path)
     done = executed(r)
-    assert done[0] == "Hover", done
-    assert not r["collision"]
-    if config == "vectored_thrust":
-        # Measured and documented in the scenario file: it brakes for about 40 s, hovers, resumes, and
-        # the drone then meets it again on the next leg as same-direction traffic (a parallel offset).
-        assert done[:2] == ["Hover", "ResumeRoute"] and "ParallelOffset 2000 m right" in done, done
-        assert r["hover_time_s"] > 2.0 and r["destination"] == "V2"
-        return
     assert done == ["Hover", "ResumeRoute"], done
-    assert r["hover_time_s"] > 10.0 and r["destination"] == "V2"
+    assert not r["collision"] and r["destination"] == "V2"
+    # Vectored thrust brakes from 78 m/s for about 40 s: the drone has nearly crossed when it stops.
+    assert r["hover_time_s"] > (2.0 if config == "vectored_thrust" else 10.0)
     assert r["air_delay_s"] > r["hover_time_s"]  # hovering costs at least its own duration
 
 

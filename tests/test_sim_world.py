@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sim_vehicles.intruders import BIRD_CODE, PREDICTABLE, BirdReaction, IntruderSet, IntruderSpec
+from sim_vehicles.intruders import BIRD_CODE, PREDICTABLE, IntruderSet, IntruderSpec
 from sim_vehicles.placement import intruder_specs
 from sim_vehicles.sensor import DetectionSensor, SensorModel
 from sim_vehicles.trajectory import load_trajectory
@@ -37,7 +37,7 @@ def test_csv_trajectory_in_a_scenario(islands, tmp_path) -> None:
         'trajectory = "t.csv"\ntime_offset_s = 5.0\n'
     )
     scenario = load_scenario(tmp_path / "s.toml", islands)
-    intruders = IntruderSet(intruder_specs(islands, scenario, "multicopter", 0.0))
+    intruders = IntruderSet(intruder_specs(islands, scenario, "multicopter", 0.0), islands.intruders, 1670.0)
     assert not intruders.active(4.0).any() and intruders.active(5.0).all()
     for k in range(500):
         intruders.step(k * 0.1, 0.1, np.zeros(3), np.zeros(3))
@@ -56,10 +56,10 @@ def test_bad_csv_trajectory(islands, tmp_path, header, key) -> None:
     assert info.value.key == key
 
 
-def test_bird_reactions_follow_the_seed_and_the_shares() -> None:
+def test_bird_reactions_follow_the_seed_and_the_shares(islands) -> None:
     def reactions(seed: int, n: int = 2000) -> np.ndarray:
         specs = [IntruderSpec(i, BIRD_CODE, PREDICTABLE, 0.0, (100.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for i in range(n)]
-        birds = IntruderSet(specs, rng=np.random.default_rng(seed), birds=BirdReaction(range_m=600.0))
+        birds = IntruderSet(specs, islands.intruders, 1670.0, rng=np.random.default_rng(seed))
         birds.step(0.0, 0.1, np.zeros(3), np.zeros(3))
         return birds.vel[:, 2]
 
@@ -70,9 +70,9 @@ def test_bird_reactions_follow_the_seed_and_the_shares() -> None:
     assert dive == pytest.approx(0.27, abs=0.03) and climb == pytest.approx(0.17, abs=0.03)
 
 
-def test_sensor_latency_dropouts_and_range() -> None:
+def test_sensor_latency_dropouts_and_range(islands) -> None:
     specs = [IntruderSpec(i + 1, 1, PREDICTABLE, 0.0, (1000.0 * (i + 1), 0.0, 0.0), (10.0, 0.0, 0.0)) for i in range(8)]
-    intruders = IntruderSet(specs)
+    intruders = IntruderSet(specs, islands.intruders, 1670.0)
     sensor = DetectionSensor(SensorModel(range_m=5500.0, latency_s=0.3, dropout_p=0.25), np.random.default_rng(0))
     arrivals = []
     for k in range(200):

@@ -27,6 +27,11 @@ class Encounter:
     miss_m: float  # lateral miss distance if nobody manoeuvres, + to the ownship's right
     altitude_m: float  # above the take-off vertiport
     lead_s: float  # the intruder appears this long before the meeting
+    miss_caution: float | None = None  # instead of miss_m: a fraction of the configuration's caution radius
+
+    def miss_for(self, caution_m: float) -> float:
+        """The lateral miss for a configuration: one file, the same geometry relative to every envelope."""
+        return self.miss_m if self.miss_caution is None else self.miss_caution * caution_m
 
 
 @dataclass(frozen=True)
@@ -50,7 +55,7 @@ class CsvPlacement:
 class IntruderEntry:
     track_id: int
     class_name: str
-    behaviour: Literal["predictable", "unpredictable"]
+    behaviour: Literal["predictable", "unpredictable", "erratic"]
     placement: Encounter | ExplicitPlacement | CsvPlacement
 
 
@@ -113,18 +118,23 @@ def load_scenario(path: Path | str, islands: Islands) -> Scenario:
             raise t.error("id", f"duplicate intruder id {tid}")
         seen_ids.add(tid)
         class_name = t.str("class", choices=tuple(islands.intruders.classes))
-        behaviour = t.str("behaviour", choices=("predictable", "unpredictable"))
+        behaviour = t.str("behaviour", choices=("predictable", "unpredictable", "erratic"))
+        if behaviour == "erratic" and class_name != "bird":
+            raise t.error("behaviour", "erratic (pursuit with a stoop) is a bird's behaviour")
         placement: Encounter | ExplicitPlacement | CsvPlacement
         cls = islands.intruders.classes[class_name]
         if t.has("trajectory"):
             placement = CsvPlacement(path.parent / t.str("trajectory"), t.float("time_offset_s", default=0.0))
         elif t.has("encounter"):
             e = t.table("encounter")
+            if e.has("miss_m") and e.has("miss_caution"):
+                raise e.error("miss_caution", "give miss_m or miss_caution, not both")
             placement = Encounter(
                 location=e.str("location", choices=tuple(geo.locations)),
                 direction=e.str("direction", choices=DIRECTIONS),  # type: ignore[arg-type]
                 speed_m_s=e.float("speed_m_s", min=cls.min_speed_m_s, max=cls.max_speed_m_s),
                 miss_m=e.float("miss_m", default=0.0),
+                miss_caution=e.float("miss_caution", min=-5.0, max=5.0) if e.has("miss_caution") else None,
                 altitude_m=e.float("altitude_m", default=geo.cruise_altitude_m, min=0.0),
                 lead_s=e.float("lead_s", default=120.0, min=0.0, exclusive_min=True),
             )

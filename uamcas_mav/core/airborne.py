@@ -347,8 +347,12 @@ class AirborneEngine:
             # state) re-enters the caution envelope only as the ownship accelerates out of its
             # hover; by the same judgement it is still no threat, so no new encounter.
             return
-        self._clear_since = None
         enc = self._encounter_for(now_s, own, i)
+        if self._phase is Phase.DIVERTING and enc.rule.tactical == "continue":
+            # The ownship has right of way: continuing is flying the diversion on (no tactical phase and a
+            # second DivertTo). A track that then enters the warning envelope still gets the emergency.
+            return
+        self._clear_since = None
         if self._phase is Phase.TACTICAL and self._encounter is enc:
             self._hover_timeout(now_s, own, i, pos, env, out)
             return

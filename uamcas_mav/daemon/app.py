@@ -44,6 +44,7 @@ from uamcas_mav.daemon.stacks import StackHandler, handler_for
 from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
 from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
+from uamcas_mav.geo.polyline import first_ahead
 from uamcas_mav.islands import Islands
 from uamcas_mav.islands.configurations import WARNING
 from uamcas_mav.mavlink.codec import Codec
@@ -110,6 +111,7 @@ class Daemon:
         self.watch = LinkWatch()
         self.confirm = CommandTracker()
         self.missions = MissionClient(self.codec.mav)
+        self._mission_xy: tuple[list | None, np.ndarray] = (None, np.zeros((0, 2)))
         self.handler: StackHandler | None = None  # known from the autopilot's first HEARTBEAT
         self.authority: Authority | None = None
         self.log_dir = log_dir
@@ -767,11 +769,19 @@ class Daemon:
             )  # fmt: skip
 
     def _update_resume_course(self) -> None:
-        """Course to the active mission waypoint: what the engine judges clear of conflict against."""
+        """Where to rejoin the mission — the first waypoint not yet abeam from the active one on (a
+        detour may have carried the vehicle past it: flying back would be a U-turn) — and the course to
+        it, which the engine judges clear of conflict against."""
         mission = self.missions.items
         if not mission or not math.isfinite(self.own.x_m):
             return
         seq = min(max(self.own.mission_seq, 1), len(mission) - 1)
+        if seq >= 2 and all(item.lat_deg or item.lon_deg for item in mission[seq - 1 :]):
+            if self._mission_xy[0] is not mission:  # once per mission, not per own-state update
+                xy = np.array([self.frame.to_local(i.lat_deg, i.lon_deg, 0.0)[:2] for i in mission], float)
+                self._mission_xy = (mission, xy)
+            seq = first_ahead(self._mission_xy[1], seq, np.array([self.own.x_m, self.own.y_m]))
+        self.own.resume_seq = seq
         _, lat, lon, _ = mission[seq]
         la, lo, _ = self.frame.to_geodetic(self.own.x_m, self.own.y_m, 0.0)
         self.own.resume_course_rad = float(geodesic_bearing_rad(la, lo, lat, lon))

@@ -59,6 +59,7 @@ class OwnTracker:
     armed: bool = False
     landed_state: int | None = None  # EXTENDED_SYS_STATE, when the stack sends it
     mission_seq: int = -1  # MISSION_CURRENT.seq; -1 until one has come
+    resume_seq: int = -1  # the mission item to rejoin at (the first not yet abeam); -1 until known
     mission_total: int | None = None  # MISSION_CURRENT.total (MAVLink 2 extension), when sent
     mission_id: int = 0  # MISSION_CURRENT.mission_id: changes with every new mission (0: not sent)
     prearm_ok: bool | None = None  # SYS_STATUS pre-arm check bit, where the stack reports it

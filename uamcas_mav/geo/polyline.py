@@ -27,3 +27,16 @@ def along_track_m(point_xy: NDArray[np.float64], poly_xy: NDArray[np.float64]) -
     k = int(np.argmin(np.einsum("sj,sj->s", d, d)))
     seg = np.sqrt(ab2)
     return float(seg[:k].sum() + t[k] * seg[k])
+
+
+def first_ahead(points_xy: NDArray[np.float64], start: int, pos_xy: NDArray[np.float64]) -> int:
+    """The first point from ``start`` on that ``pos_xy`` has not yet come abeam of, along the legs
+    that lead to it: where to rejoin a route after a manoeuvre without turning back. The last point
+    when all are behind. ``start`` >= 1 (point ``start - 1`` begins the leg)."""
+    k = max(1, start)
+    while k < len(points_xy) - 1:
+        leg = points_xy[k] - points_xy[k - 1]
+        if float(np.dot(pos_xy - points_xy[k], leg)) < 0.0:
+            return k
+        k += 1
+    return min(k, len(points_xy) - 1)

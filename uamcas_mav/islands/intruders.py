@@ -1,4 +1,5 @@
-"""Island 3: intruder classes, their kinematic bounds, and how tracks are trusted and aged."""
+"""Island 3: intruder classes, their kinematic bounds, how tracks are trusted and aged, and how the
+simulated intruders behave (the unpredictable pursuit, the birds' reactions)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,10 @@ class IntruderClass:
     typical_speed_m_s: float
     max_speed_m_s: float
     size_m: float
+    accel_m_s2: float  # pursuit: the largest change of velocity per second
+    climb_m_s: float
+    dive_m_s: float
+    stoop_m_s: float  # erratic birds: speed in a stoop onto a target below (0: the class does not stoop)
 
 
 @dataclass(frozen=True)
@@ -28,9 +33,32 @@ class Tracking:
 
 
 @dataclass(frozen=True)
+class Pursuit:
+    """An unpredictable intruder's pursuit (docs/scenarios.md, "Intruder behaviours")."""
+
+    pursue_caution_factor: float
+    persistence_s: float
+    give_up_range_m: float
+    lead_limit_s: float
+
+
+@dataclass(frozen=True)
+class BirdReaction:
+    """Island 3 (bird strike reports): shares of dive / climb when an aircraft comes close, and how hard."""
+
+    range_m: float = 600.0
+    dive_p: float = 0.27
+    climb_p: float = 0.17
+    dive_m_s: float = 6.0
+    climb_m_s: float = 3.0
+
+
+@dataclass(frozen=True)
 class Intruders:
     classes: dict[str, IntruderClass]
     tracking: Tracking
+    pursuit: Pursuit
+    birds: BirdReaction
 
     def by_code(self) -> dict[int, IntruderClass]:
         return {c.code: c for c in self.classes.values()}
@@ -47,6 +75,10 @@ def load_intruders(path: Path) -> Intruders:
             typical_speed_m_s=t.float("typical_speed_m_s", min=0.0),
             max_speed_m_s=t.float("max_speed_m_s", min=0.0, exclusive_min=True),
             size_m=t.float("size_m", min=0.0, exclusive_min=True),
+            accel_m_s2=t.float("accel_m_s2", min=0.0, exclusive_min=True),
+            climb_m_s=t.float("climb_m_s", min=0.0),
+            dive_m_s=t.float("dive_m_s", min=0.0),
+            stoop_m_s=t.float("stoop_m_s", default=0.0, min=0.0),
         )
         if not c.min_speed_m_s <= c.typical_speed_m_s <= c.max_speed_m_s:
             raise t.error("typical_speed_m_s", "need min_speed_m_s <= typical_speed_m_s <= max_speed_m_s")
@@ -67,5 +99,24 @@ def load_intruders(path: Path) -> Intruders:
         own_state_max_age_s=tr.float("own_state_max_age_s", min=0.0, exclusive_min=True),
     )
     tr.done()
+    u = root.table("unpredictable")
+    pursuit = Pursuit(
+        pursue_caution_factor=u.float("pursue_caution_factor", min=0.0),
+        persistence_s=u.float("persistence_s", min=0.0),
+        give_up_range_m=u.float("give_up_range_m", min=0.0, exclusive_min=True),
+        lead_limit_s=u.float("lead_limit_s", min=0.0),
+    )
+    u.done()
+    b = root.table("birds")
+    birds = BirdReaction(
+        range_m=b.float("reaction_range_m", min=0.0),
+        dive_p=b.float("dive_p", min=0.0, max=1.0),
+        climb_p=b.float("climb_p", min=0.0, max=1.0),
+        dive_m_s=b.float("dive_m_s", min=0.0),
+        climb_m_s=b.float("climb_m_s", min=0.0),
+    )
+    if birds.dive_p + birds.climb_p > 1.0:
+        raise b.error("climb_p", "dive_p + climb_p must not exceed 1")
+    b.done()
     root.done()
-    return Intruders(classes, tracking)
+    return Intruders(classes, tracking, pursuit, birds)

@@ -152,6 +152,17 @@ class Table:
             raise self.error(key, f"expected [lat_deg, lon_deg], got {value!r}")
         return float(value[0]), float(value[1])
 
+    def float_list(self, key: str, *, length: int | None = None) -> list[float]:
+        value = self._get(key, None, True)
+        if (
+            not isinstance(value, list)
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+            or (length is not None and len(value) != length)
+        ):
+            n = "" if length is None else f"{length} "
+            raise self.error(key, f"expected a list of {n}numbers, got {value!r}")
+        return [float(v) for v in value]
+
     def str_list(self, key: str) -> list[str]:
         value = self._get(key, None, True)
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):

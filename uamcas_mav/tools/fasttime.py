@@ -15,7 +15,7 @@ import numpy as np
 
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.ownship import Ownship
-from sim_vehicles.placement import build_ownship, intruder_specs, reference_track
+from sim_vehicles.placement import References, build_ownship, cached_reference, intruder_specs
 from sim_vehicles.sensor import DetectionSensor
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
@@ -31,6 +31,7 @@ from uamcas_mav.core.outputs import (
     ResumeRoute,
     TurnTo,
 )
+from uamcas_mav.core.phases import Phase
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands
 from uamcas_mav.scenario import Scenario
@@ -55,7 +56,7 @@ class FlightResult:
     configuration: str
     cas: bool
     seed: int
-    mode: str = "in-process"
+    mode: str = "inprocess"
     route: str | None = None
     destination: str | None = None
     ground_delay_s: float | None = None
@@ -67,6 +68,7 @@ class FlightResult:
     cpa_vertical_m: float | None = None
     cpa_time_s: float | None = None
     collision: bool = False
+    warning_entered: bool = False
     hover_time_s: float = 0.0
     path_length_m: float = 0.0
     events: tuple[Event, ...] = field(default=())
@@ -110,11 +112,18 @@ def fly(
     seed: int = 0,
     dt_s: float = 0.1,
     max_flight_s: float = 7200.0,
+    references: References | None = None,
 ) -> FlightResult:
+    """``references``: reference flights already flown with these islands (filled as it goes)."""
     geo = islands.geography
     rng = np.random.default_rng(seed)
     t0 = scenario.departure_s
-    intruders = IntruderSet(intruder_specs(islands, scenario, configuration, t0), rng=rng)
+    intruders = IntruderSet(
+        intruder_specs(islands, scenario, configuration, t0, references),
+        islands.intruders,
+        islands.configurations[configuration].envelope.caution_m,
+        rng=rng,
+    )
     s = scenario.sensor
     sensor = DetectionSensor(scenario.sensor, rng)
     sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
@@ -136,7 +145,8 @@ def fly(
             t += step
 
     if cas and scenario.ground_check:
-        check = DepartureCheck(islands, t0)
+        other = next(r for r in geo.routes if r != scenario.route)
+        check = DepartureCheck(islands, t0, (scenario.route, other))  # the planned route first, as the daemon
         while not check.done:
             advance(check.next_check_s or t)
             decision = check.step(t, sensor.sweep(t, intruders, v1))
@@ -165,36 +175,45 @@ def fly(
     engine = AirborneEngine(islands, configuration) if cas else None
     env = islands.configurations[configuration].envelope
     best = (math.inf, math.inf, math.inf, math.nan)  # distance, horizontal, vertical, time
-    collision = False
+    collision = warning = False
     destination = geo.routes[route].via[-1]
     n = 0
+    # CPA work only where it can matter: nearer than the best so far or than the warning envelope's reach.
+    reach_m = math.hypot(env.warning_m, env.warning_half_height_m)
     while not own.landed and t - depart_s < max_flight_s:
-        if engine is not None and n % sense_every == 0:
-            pos = own.own_state()
-            result = engine.step(t, pos, sensor.sweep(t, intruders, pos.position()))
-            _record(events, result, own, islands)
-            for m in result.manoeuvres:
-                if isinstance(m, DivertTo):
-                    destination = m.vertiport
         state = own.own_state()
+        if engine is not None and n % sense_every == 0:
+            batch = sensor.sweep(t, intruders, state.position())
+            if len(batch) or engine.tracks.size or engine.phase is not Phase.CLEAR:
+                # an idle engine (clear sky, no track, nothing seen) would decide nothing: not stepped
+                result = engine.step(t, state, batch)
+                _record(events, result, own, islands)
+                for m in result.manoeuvres:
+                    if isinstance(m, DivertTo):
+                        destination = m.vertiport
         intruders.step(t, dt_s, state.position(), state.velocity())
         own.step(dt_s)
         t = own.s.t_s
         n += 1
         active = intruders.active(t)
         if active.any():
-            rel = intruders.pos[active] - own.own_state().position()
-            relv = intruders.vel[active] - own.own_state().velocity()
-            c = cpa(rel, -relv, dt_s)  # looking back over the step just flown
+            now = own.own_state()
+            rel = intruders.pos[active] - now.position()
+            relv = intruders.vel[active] - now.velocity()
+            near = np.linalg.norm(rel, axis=1) - np.linalg.norm(relv, axis=1) * dt_s <= max(best[0], reach_m)
+            if not near.any():
+                continue
+            c = cpa(rel[near], -relv[near], dt_s)  # looking back over the step just flown
             k = int(np.argmin(c.distance_m))
             if c.distance_m[k] < best[0]:
                 best = (float(c.distance_m[k]), float(c.horizontal_m[k]), float(c.vertical_m[k]), t - float(c.t_s[k]))
             inside = (c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)
             collision |= bool(inside.any())
+            warning |= bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
     if engine is not None:
         counters.update(engine.tracks.drops)
     flight_time = (own.touchdown_s - depart_s) if own.touchdown_s is not None else None
-    reference = reference_track(islands, route, configuration, dt_s)[0]
+    reference = cached_reference(islands, route, configuration, dt_s, references)[0]
     air_delay = None if flight_time is None else flight_time - reference
     cpa_fields = (
         dict(zip(("cpa_m", "cpa_horizontal_m", "cpa_vertical_m", "cpa_time_s"), best, strict=True))
@@ -213,6 +232,7 @@ def fly(
         air_delay_s=air_delay,
         total_delay_s=None if air_delay is None or ground_delay is None else ground_delay + air_delay,
         collision=collision,
+        warning_entered=warning,
         hover_time_s=own.hover_time_s,
         path_length_m=own.path_length_m,
         events=tuple(events),

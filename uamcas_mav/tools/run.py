@@ -1,5 +1,7 @@
-"""``uamcas run``: fly a scenario end to end over MAVLink — the SITL and the CAS daemon as separate
-processes on free UDP ports, in lockstep — and compute the metrics from the SITL's ground truth.
+"""``uamcas run``: fly a scenario and print its JSON result — ``--mode mavlink`` (the default) end to
+end over MAVLink, the SITL and the CAS daemon as separate processes on free UDP ports in lockstep,
+metrics from the SITL's ground truth; ``--mode inprocess`` the same decision core driven directly
+(the campaign's fast path); ``--stack`` against a real flight stack's SITL.
 
 Without CAS (``--no-cas``) a plain companion uploads the planned route and starts it on schedule.
 """
@@ -23,6 +25,7 @@ import numpy as np
 from sim_vehicles.lockstep import MissionStarter
 from sim_vehicles.placement import reference_track
 from uamcas_mav.daemon.app import LISTENING
+from uamcas_mav.errors import UamcasError
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
@@ -42,6 +45,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", choices=CONFIGURATION_NAMES, required=True)
     p.add_argument("--no-cas", action="store_true")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--mode",
+        choices=("mavlink", "inprocess"),
+        default="mavlink",
+        help="over MAVLink (SITL + daemon, lockstep) or in process (the decision core driven directly)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write the result here")
     p.add_argument("--mqtt", default=None, metavar="URL", help="the daemon publishes its events to this broker")
     p.add_argument(
@@ -83,6 +92,7 @@ def fly(
     speedup: float = 0.0,
     gcs: str | None = None,
     mqtt: str | None = None,
+    islands_dir: Path | None = None,
 ) -> dict[str, Any]:
     """Fly and measure. ``speedup`` 0: as fast as the lockstep allows; N: no faster than N x real time
     (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``)."""
@@ -114,6 +124,7 @@ def fly(
         str(truth),
         "--dt",
         str(SITL_DT_S),
+        *(["--islands", str(islands_dir)] if islands_dir else []),
     ]
     if cas:
         daemon = _start(
@@ -131,6 +142,7 @@ def fly(
                 str(events.parent),
                 "--lockstep",
                 *(["--mqtt", mqtt] if mqtt else []),
+                *(["--islands", str(islands_dir)] if islands_dir else []),
             ],
             work / "daemon.log",
         )
@@ -279,7 +291,14 @@ def metrics(
 
 def main(args: argparse.Namespace) -> int:
     islands = load_islands()
-    if args.stack is not None:
+    if args.mode == "inprocess" and args.stack is not None:
+        raise UamcasError("--stack flies over MAVLink: it takes no --mode inprocess")
+    if args.mode == "inprocess":
+        from uamcas_mav.tools.fasttime import fly as fly_fast
+
+        scenario = load_scenario(args.scenario, islands)
+        result = fly_fast(islands, scenario, args.config, cas=not args.no_cas, seed=args.seed).to_json()
+    elif args.stack is not None:
         from uamcas_mav.tools.run_stack import fly_on_stack  # imports this module: here, not at the top
 
         # SIGTERM unwinds like Ctrl-C, so the stack, the daemon and the emitter are stopped by their PIDs

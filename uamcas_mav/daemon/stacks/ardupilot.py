@@ -27,7 +27,14 @@ from uamcas_mav.core.outputs import (
 )
 from uamcas_mav.daemon.inputs import OwnTracker
 from uamcas_mav.daemon.limits import LimitParam
-from uamcas_mav.daemon.stacks.base import TURN_LEG_M, Command, command_long, reposition, stopping_point
+from uamcas_mav.daemon.stacks.base import (
+    TURN_LEG_M,
+    Command,
+    ParallelPath,
+    command_long,
+    reposition,
+    stopping_point,
+)
 from uamcas_mav.geo.frame import Frame, geodesic_point
 
 M = mavlink
@@ -63,6 +70,8 @@ class ArduPilotHandler:
         self.limits = PLANE_LIMITS if self.plane else COPTER_LIMITS
         self._names = mavutil.mode_mapping_bynumber(1 if self.plane else 2)
         self.target = target
+        self._path: ParallelPath | None = None  # a parallel offset being flown, its target moved ahead
+        self._path_sent = (math.nan, math.nan, math.nan)  # x, y of the target last sent, and its altitude
 
     def mode_name(self, mode: int) -> str:
         return self._names.get(mode, f"MODE({mode})")
@@ -88,34 +97,54 @@ class ArduPilotHandler:
         lat, lon, alt = (float(v) for v in self.frame.to_geodetic(own.x_m, own.y_m, own.z_m))
         if isinstance(m, Continue):
             return []
+        previous, self._path = self._path, None
+        if isinstance(m, ParallelOffset):
+            self._path = path_for(own, m, previous)
+            x, y = self._path.target_xy(own.x_m, own.y_m)
+            self._path_sent = (x, y, alt)
+            tlat, tlon, _ = self.frame.to_geodetic(x, y, 0.0)
+            return self._goto(float(tlat), float(tlon), alt)
         if isinstance(m, Hover):
             return self._goto(*stopping_point(lat, lon, own, self.decel_m_s2), alt)
         if isinstance(m, DescendAndHover):
             return self._goto(*stopping_point(lat, lon, own, self.decel_m_s2), m.alt_amsl_m)
         if isinstance(m, TurnTo):
             return self._goto(*geodesic_point(lat, lon, m.course_rad, TURN_LEG_M), alt)
-        if isinstance(m, ParallelOffset):
-            return self._goto(*offset_target(lat, lon, own, m), alt)
         if isinstance(m, DivertTo):
             return self._goto(m.lat_deg, m.lon_deg, alt)
         if isinstance(m, ResumeRoute):
-            # the item that was active, once it is known and past the take-off: a resume must never send the
-            # vehicle back to item 1 (the take-off at V1); AUTO alone resumes ArduPilot's current item
-            if own.mission_seq < 2:
+            # the first item not yet abeam, once it is known and past the take-off: a resume must never send
+            # the vehicle back to item 1 (the take-off at V1), nor back to a waypoint a detour carried it past;
+            # AUTO alone resumes ArduPilot's current item
+            seq = own.resume_seq if own.resume_seq >= 2 else own.mission_seq
+            if seq < 2:
                 return [self._mode(self.auto)]
-            return [self.command_long(M.MAV_CMD_DO_SET_MISSION_CURRENT, own.mission_seq), self._mode(self.auto)]
+            return [self.command_long(M.MAV_CMD_DO_SET_MISSION_CURRENT, seq), self._mode(self.auto)]
         raise TypeError(f"not an airborne manoeuvre: {m!r}")
 
     def land_here(self) -> list[Command]:
+        self._path = None
         return [self._mode(self.land)]
 
     def periodic(self, own: OwnTracker) -> list[Any]:
-        return []  # ArduPilot holds a guided target without a setpoint stream
+        """ArduPilot holds a guided target without a setpoint stream; a parallel path's target is moved
+        ahead (once it is a quarter of its distance off) so that the vehicle keeps flying the path."""
+        if self._path is None or not math.isfinite(own.x_m):
+            return []
+        x, y = self._path.target_xy(own.x_m, own.y_m)
+        sent_m = math.hypot(self._path_sent[0] - own.x_m, self._path_sent[1] - own.y_m)
+        if math.hypot(x - self._path_sent[0], y - self._path_sent[1]) < 0.25 * sent_m:
+            return []  # the target sent is still far enough ahead and close to where it should be
+        self._path_sent = (x, y, self._path_sent[2])
+        lat, lon, _ = self.frame.to_geodetic(x, y, 0.0)
+        return [reposition(self.mav, self.target, float(lat), float(lon), self._path_sent[2]).msg]
 
 
-def offset_target(lat: float, lon: float, own: OwnTracker, m: ParallelOffset) -> tuple[float, float]:
-    """A point on the parallel path, far along the route's course."""
+def path_for(own: OwnTracker, m: ParallelOffset, previous: ParallelPath | None) -> ParallelPath:
+    """The parallel path ``offset_m`` to the side of the route's course through where the vehicle is
+    (or, for an increased offset, through where the first offset began)."""
+    lateral = m.offset_m if m.side == "right" else -m.offset_m
+    if previous is not None:
+        return ParallelPath(previous.base_xy, previous.course_rad, lateral)
     course = own.resume_course_rad if own.resume_course_rad is not None else own.heading_rad
-    side = 1.0 if m.side == "right" else -1.0
-    la, lo = geodesic_point(lat, lon, course + side * math.radians(90), m.offset_m)
-    return geodesic_point(la, lo, course, TURN_LEG_M)
+    return ParallelPath((own.x_m, own.y_m), course, lateral)

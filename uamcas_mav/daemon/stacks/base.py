@@ -79,3 +79,32 @@ def stopping_point(lat: float, lon: float, own: OwnTracker, decel_m_s2: float) -
     if not math.isfinite(speed) or speed < 0.5:
         return lat, lon
     return geodesic_point(lat, lon, math.atan2(own.ve, own.vn), speed * speed / (2.0 * decel_m_s2))
+
+
+#: a parallel path is joined at 30 deg, then proportionally within this distance of it (as the
+#: in-process ownship flies an offset): the guided target is kept this far ahead of the vehicle
+PATH_JOIN_RAD = math.radians(30.0)
+PATH_NEAR_M = 500.0
+
+
+@dataclass
+class ParallelPath:
+    """A parallel offset flown by a guided target that moves ahead along the path (a carrot): a
+    single far target would join the path at a few degrees and overtake the intruder beside it.
+    The path is ``offset_m`` to the side of the straight line through ``base_xy`` along the course
+    (where the vehicle was when the first offset began): an increased offset keeps that line."""
+
+    base_xy: tuple[float, float]
+    course_rad: float
+    lateral_m: float  # + right of the course
+
+    def target_xy(self, x_m: float, y_m: float) -> tuple[float, float]:
+        ux, uy = math.sin(self.course_rad), math.cos(self.course_rad)
+        rx, ry = uy, -ux  # to the right of the course
+        dx, dy = x_m - self.base_xy[0], y_m - self.base_xy[1]
+        along, across = dx * ux + dy * uy, dx * rx + dy * ry
+        lead = max(abs(self.lateral_m - across), PATH_NEAR_M) / math.tan(PATH_JOIN_RAD)
+        return (
+            self.base_xy[0] + ux * (along + lead) + rx * self.lateral_m,
+            self.base_xy[1] + uy * (along + lead) + ry * self.lateral_m,
+        )

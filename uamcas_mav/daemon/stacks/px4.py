@@ -11,6 +11,7 @@ the mode switch, as PX4 requires.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pymavlink import mavutil
@@ -28,8 +29,8 @@ from uamcas_mav.core.outputs import (
 )
 from uamcas_mav.daemon.inputs import OwnTracker
 from uamcas_mav.daemon.limits import LimitParam
-from uamcas_mav.daemon.stacks.ardupilot import offset_target
-from uamcas_mav.daemon.stacks.base import TURN_LEG_M, Command, command_long, stopping_point
+from uamcas_mav.daemon.stacks.ardupilot import path_for
+from uamcas_mav.daemon.stacks.base import TURN_LEG_M, Command, ParallelPath, command_long, stopping_point
 from uamcas_mav.geo.frame import Frame, geodesic_point
 
 M = mavlink
@@ -68,6 +69,7 @@ class Px4Handler:
         self.frame = frame
         self.target = target
         self._setpoint: tuple[float, float, float, float] | None = None  # lat, lon, alt AMSL, yaw
+        self._path: ParallelPath | None = None  # a parallel offset: the setpoint moves ahead along it
 
     def mode_name(self, mode: int) -> str:
         main, sub = (mode >> 16) & 0xFF, (mode >> 24) & 0xFF
@@ -109,6 +111,7 @@ class Px4Handler:
         yaw = own.heading_rad
         if isinstance(m, Continue):
             return []
+        previous, self._path = self._path, None
         if isinstance(m, Hover):
             return self._goto(*stopping_point(lat, lon, own, self.decel_m_s2), alt, yaw)
         if isinstance(m, DescendAndHover):
@@ -116,7 +119,9 @@ class Px4Handler:
         if isinstance(m, TurnTo):
             return self._goto(*geodesic_point(lat, lon, m.course_rad, TURN_LEG_M), alt, m.course_rad)
         if isinstance(m, ParallelOffset):
-            return self._goto(*offset_target(lat, lon, own, m), alt, yaw)
+            self._path = path_for(own, m, previous)
+            tlat, tlon, _ = self.frame.to_geodetic(*self._path.target_xy(own.x_m, own.y_m), 0.0)
+            return self._goto(float(tlat), float(tlon), alt, self._path.course_rad)
         if isinstance(m, DivertTo):
             return self._goto(m.lat_deg, m.lon_deg, alt, yaw)
         if isinstance(m, ResumeRoute):
@@ -127,9 +132,15 @@ class Px4Handler:
         raise TypeError(f"not an airborne manoeuvre: {m!r}")
 
     def land_here(self) -> list[Command]:
-        self._setpoint = None
+        self._setpoint = self._path = None
         return [self._mode(LAND)]
 
     def periodic(self, own: OwnTracker) -> list[Any]:
-        """The setpoint stream OFFBOARD needs (call at >= 2 Hz while a manoeuvre is flown)."""
-        return [self._target_msg()] if self._setpoint is not None else []
+        """The setpoint stream OFFBOARD needs (call at >= 2 Hz while a manoeuvre is flown); on a
+        parallel path the setpoint moves ahead with the vehicle."""
+        if self._setpoint is None:
+            return []
+        if self._path is not None and math.isfinite(own.x_m):
+            lat, lon, _ = self.frame.to_geodetic(*self._path.target_xy(own.x_m, own.y_m), 0.0)
+            self._setpoint = (float(lat), float(lon), *self._setpoint[2:])
+        return [self._target_msg()]
