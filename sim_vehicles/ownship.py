@@ -67,6 +67,7 @@ class Ownship:
         self.touchdown_s: float | None = None
         self.path_length_m = 0.0
         self.hover_time_s = 0.0
+        self.vertical_time_s = 0.0  # airborne below 1 m/s horizontally: take-off, hover, landing
         self.after_takeoff: Mode = "route"
         self.speed_limit_m_s: float | None = None  # DO_CHANGE_SPEED
         self.goto_land = True
@@ -176,8 +177,10 @@ class Ownship:
         s.z_m += s.vz_m_s * dt_s
         s.t_s += dt_s
         self.path_length_m += math.dist((x0, y0, z0), (s.x_m, s.y_m, s.z_m))
-        if self.mode == "hover" and s.speed_m_s < 1.0:
-            self.hover_time_s += dt_s
+        if s.speed_m_s < 1.0:
+            self.vertical_time_s += dt_s
+            if self.mode == "hover":
+                self.hover_time_s += dt_s
         self._transitions()
 
     def _guidance(self) -> tuple[float, float]:

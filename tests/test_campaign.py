@@ -123,3 +123,15 @@ def test_unknown_scenario_glob_is_a_clear_error(capsys) -> None:
 
 def test_scenario_root_is_the_shipped_folder() -> None:
     assert (SCENARIO_ROOT / "airborne").is_dir() and Path(SCENARIO_ROOT).name == "scenarios"
+
+
+def test_energy_proxy_follows_momentum_theory_and_hovering_costs(vt, islands) -> None:
+    p = islands.configurations[VT].power
+    w = p.mass_kg * 9.80665
+    ideal_kw = w**1.5 / (2 * 1.225 * p.disk_area_m2) ** 0.5 / 1e3
+    assert p.hover_kw() == pytest.approx(ideal_kw / p.figure_of_merit, rel=1e-3)
+    assert p.hover_kw() > 5 * p.cruise_kw(78.0)  # small ducted fans: a hover costs megawatts
+    ref = vt[("reference_route1", True)]["energy_kwh"]
+    for n in (1, 5, 7):  # flights that land at V2 after a detour or a hover cost more than the reference
+        r = _row(vt, n)
+        assert r["destination"] == "V2" and r["energy_kwh"] > ref, (n, r["energy_kwh"], ref)

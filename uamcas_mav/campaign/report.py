@@ -106,6 +106,7 @@ def write_report(rows: list[dict[str, Any]], islands: Islands, out: Path, figure
     lines += _table4(R)
     lines += _comparison(R, paper)
     lines += _findings(R, paper)
+    lines += _energy(R, islands)
     if R.sweep:
         lines += _sweep(R)
     if figures:
@@ -301,6 +302,34 @@ def _findings(R: _Rows, paper: Paper) -> list[str]:
     return [*out, ""]
 
 
+def _energy(R: _Rows, islands: Islands) -> list[str]:
+    """What hovering costs: each flight's energy proxy against its route's reference flight."""
+    if not any(r.get("energy_kwh") is not None for r in R.rows):
+        return []
+    out = ["## Energy proxy: what the avoidance costs (docs/campaign.md)", ""]
+    powers = []
+    for c in R.configs:
+        cfg = islands.configurations[c]
+        if cfg.power is not None:
+            hover, cruise = cfg.power.hover_kw(), cfg.power.cruise_kw(cfg.cruise_m_s)
+            powers.append(f"{c} hover {hover:,.0f} kW, cruise {cruise:,.0f} kW")
+    out += ["Power (momentum theory for hover, L/D for cruise; stated assumptions): " + "; ".join(powers) + ".", ""]
+    rows = []
+    for n in R.airborne_rows():
+        for c in R.configs:
+            on = R.get("airborne", n, c, True)
+            if on is None or on.get("energy_kwh") is None or on.get("destination") != "V2":
+                continue
+            ref = R.get("reference", None, c, True, name=f"reference_{on['route']}")
+            if ref is None or ref.get("energy_kwh") is None:
+                continue
+            rows.append((n, c, _fmt(on["hover_time_s"], 1), _fmt(on["air_delay_s"], 1), _fmt(on["energy_kwh"], 1),
+                         _fmt(on["energy_kwh"] - ref["energy_kwh"], 1)))  # fmt: skip
+    out += _table(("row", "configuration", "hover (s)", "D_A (s)", "energy (kWh)", "more than the reference (kWh)"),
+                  rows)  # fmt: skip
+    return [*out, "", "(flights that land at V2 only: a diversion flies a different, shorter trip)", ""]
+
+
 def _sweep(R: _Rows) -> list[str]:
     out = ["## Hover time-out sweep (rows with a hover)", ""]
     rows = []
@@ -308,7 +337,8 @@ def _sweep(R: _Rows) -> list[str]:
         base = R.get(_kind(r), _row(r), r["configuration"], True, name=r["scenario"])
         rows.append((r["scenario"], r["configuration"], _fmt(r["hover_timeout_s"]), _fmt(r["air_delay_s"], 1),
                      _fmt(base["air_delay_s"], 1) if base else "—", _fmt(r["hover_time_s"], 1),
-                     _fmt(r["cpa_m"]), "yes" if r["collision"] else "no", r.get("energy_kwh") or "—"))  # fmt: skip
+                     _fmt(r["cpa_m"]), "yes" if r["collision"] else "no", r.get("destination") or "—",
+                     _fmt(r.get("energy_kwh"), 1)))  # fmt: skip
     out += _table(("scenario", "configuration", "time-out (s)", "D_A (s)", "D_A without (s)", "hover (s)",
-                   "CPA (m)", "collision", "energy (kWh)"), rows)  # fmt: skip
+                   "CPA (m)", "collision", "landed", "energy (kWh)"), rows)  # fmt: skip
     return [*out, ""]

@@ -57,6 +57,35 @@ class Envelope:
         )
 
 
+AIR_DENSITY_KG_M3 = 1.225  # ISA sea level (the routes are at 750-800 m AMSL: 7 % less; a proxy)
+
+
+@dataclass(frozen=True)
+class Power:
+    """An energy proxy (docs/campaign.md): hover by momentum theory, cruise by lift over drag.
+
+    hover P = (m g)^1.5 / sqrt(2 rho A) / FM; cruise P = m g V / (L/D) / eta. The airframe numbers
+    are stated assumptions in the island file, not makers' data.
+    """
+
+    mass_kg: float
+    disk_area_m2: float
+    figure_of_merit: float
+    lift_to_drag: float
+    propulsive_efficiency: float
+
+    def hover_kw(self) -> float:
+        w = self.mass_kg * G_M_S2
+        return w**1.5 / math.sqrt(2.0 * AIR_DENSITY_KG_M3 * self.disk_area_m2) / self.figure_of_merit / 1000.0
+
+    def cruise_kw(self, speed_m_s: float) -> float:
+        return self.mass_kg * G_M_S2 * speed_m_s / self.lift_to_drag / self.propulsive_efficiency / 1000.0
+
+    def energy_kwh(self, vertical_s: float, forward_s: float, cruise_m_s: float) -> float:
+        """Hover power for the time in vertical flight (take-off, hover, landing), cruise power for the rest."""
+        return (self.hover_kw() * vertical_s + self.cruise_kw(cruise_m_s) * forward_s) / 3600.0
+
+
 @dataclass(frozen=True)
 class Configuration:
     name: str
@@ -73,6 +102,8 @@ class Configuration:
     head_on_tactic: Literal["descend_and_hover", "turn_right"]
     envelope: Envelope
     mav_type: int  # what the simulated autopilot announces in HEARTBEAT
+    power: Power | None = None  # the energy proxy's airframe (campaign); None: no energy figure
+
 
     def turn_rate_rad_s(self, speed_m_s: float) -> float:
         """Heading rate available at a speed: fixed (multicopter) or g tan(bank) / V (winged)."""
@@ -116,6 +147,18 @@ def _envelope(t: Table) -> Envelope:
     return env
 
 
+def _power(t: Table) -> Power:
+    p = Power(
+        mass_kg=t.float("mass_kg", min=0.0, exclusive_min=True),
+        disk_area_m2=t.float("disk_area_m2", min=0.0, exclusive_min=True),
+        figure_of_merit=t.float("figure_of_merit", min=0.0, max=1.0, exclusive_min=True),
+        lift_to_drag=t.float("lift_to_drag", min=0.0, exclusive_min=True),
+        propulsive_efficiency=t.float("propulsive_efficiency", min=0.0, max=1.0, exclusive_min=True),
+    )
+    t.done()
+    return p
+
+
 def load_configurations(path: Path) -> Configurations:
     root = Table(load_toml(path), str(path))
     by_name: dict[str, Configuration] = {}
@@ -148,6 +191,7 @@ def load_configurations(path: Path) -> Configurations:
             head_on_tactic=t.str("head_on_tactic", choices=("descend_and_hover", "turn_right")),  # type: ignore[arg-type]
             envelope=_envelope(t.table("envelope")),
             mav_type=t.int("mav_type", min=0),
+            power=_power(t.table("power")) if t.has("power") else None,
         )
         t.done()
     missing = [n for n in CONFIGURATION_NAMES if n not in by_name]

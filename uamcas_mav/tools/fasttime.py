@@ -71,6 +71,7 @@ class FlightResult:
     warning_entered: bool = False
     hover_time_s: float = 0.0
     path_length_m: float = 0.0
+    energy_kwh: float | None = None  # the energy proxy (docs/campaign.md), None without power data
     events: tuple[Event, ...] = field(default=())
     counters: dict[str, int] = field(default_factory=dict)
 
@@ -234,11 +235,20 @@ def fly(
         collision=collision,
         warning_entered=warning,
         hover_time_s=own.hover_time_s,
+        energy_kwh=energy_kwh(islands, configuration, own.vertical_time_s, flight_time),
         path_length_m=own.path_length_m,
         events=tuple(events),
         counters=counters,
         **cpa_fields,
     )
+
+
+def energy_kwh(islands: Islands, configuration: str, vertical_s: float, flight_s: float | None) -> float | None:
+    """The energy proxy of a flight: hover power in vertical flight, cruise power in forward flight."""
+    cfg = islands.configurations[configuration]
+    if cfg.power is None or flight_s is None:
+        return None
+    return cfg.power.energy_kwh(vertical_s, max(flight_s - vertical_s, 0.0), cfg.cruise_m_s)
 
 
 def _record(events: list[Event], result: StepResult, own: Ownship, islands: Islands) -> None:

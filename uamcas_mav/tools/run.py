@@ -30,6 +30,7 @@ from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.scenario import Scenario, load_scenario
+from uamcas_mav.tools.fasttime import energy_kwh
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 from uamcas_mav.tools.stacks import STACKS
 
@@ -224,6 +225,7 @@ def metrics(
             collision=False,
             warning_entered=False,
             hover_time_s=0.0,
+            energy_kwh=None,
             path_length_m=0.0,
         )
         return result
@@ -276,6 +278,7 @@ def metrics(
     horiz_speed = np.hypot(step[:, 0], step[:, 1]) / np.diff(t[airborne[0] : airborne[-1] + 2])
     vert_speed = np.abs(step[:, 2]) / np.diff(t[airborne[0] : airborne[-1] + 2])
     hover = float(((horiz_speed < 1.0) & (vert_speed < 0.5)).sum() * np.median(np.diff(t)))
+    vertical = float((horiz_speed < 1.0).sum() * np.median(np.diff(t)))
     result.update(
         cpa_m=best[0] if has else None,
         cpa_horizontal_m=best[1] if has else None,
@@ -284,6 +287,7 @@ def metrics(
         collision=collision,
         warning_entered=warning,
         hover_time_s=hover,
+        energy_kwh=energy_kwh(islands, configuration, vertical, result["flight_time_s"]),
         path_length_m=float(np.linalg.norm(step, axis=1).sum()),
     )
     return result
