@@ -59,13 +59,16 @@ def with_intruders(scenario, n: int):
     return dataclasses.replace(scenario, intruders=(first, *extra))
 
 
-def realtime_factor(islands, scenario, config: str, trials: int) -> tuple[float, float]:
-    fly(islands, scenario, config)  # warm-up (imports, caches)
+def realtime_factor(islands, scenario, config: str, trials: int, cached: bool) -> tuple[float, float]:
+    """Sim seconds per wall second. ``cached``: the route's reference flight (for D_A) already flown,
+    as in a campaign worker; otherwise each flight flies it too, as one ``uamcas run --mode inprocess``."""
+    refs: dict = {}
+    fly(islands, scenario, config, references=refs)  # warm-up (imports, caches)
     walls = []
     sim = 0.0
     for _ in range(trials):
         t = time.perf_counter()
-        r = fly(islands, scenario, config)
+        r = fly(islands, scenario, config, references=refs if cached else None)
         walls.append(time.perf_counter() - t)
         sim = r.flight_time_s or 0.0
     w = statistics.median(walls)
@@ -73,9 +76,11 @@ def realtime_factor(islands, scenario, config: str, trials: int) -> tuple[float,
 
 
 def profile(islands, scenario, config: str) -> dict[str, float]:
+    refs: dict = {}
+    fly(islands, scenario, config, references=refs)
     pr = cProfile.Profile()
     pr.enable()
-    fly(islands, scenario, config)
+    fly(islands, scenario, config, references=refs)
     pr.disable()
     st = pstats.Stats(pr)
     out: dict[str, float] = {"total": max(v[3] for v in st.stats.values())}  # type: ignore[attr-defined]
@@ -115,12 +120,14 @@ def main() -> int:
     for n in (1, 10):
         s = with_intruders(base, n)
         for config in ("multicopter", "vectored_thrust"):
-            x, w = realtime_factor(islands, s, config, args.trials)
-            print(f"one flight, {n:2d} intruder(s), {config:15s}: {x:7.0f}x real time ({w:.3f} s wall, median of "
-                  f"{args.trials})")  # fmt: skip
+            for cached in (True, False):
+                x, w = realtime_factor(islands, s, config, args.trials, cached)
+                how = "reference cached" if cached else "reference flown too"
+                print(f"one flight, {n:2d} intruder(s), {config:15s}, {how:19s}: {x:6.0f}x real time ({w:.3f} s "
+                      f"wall, median of {args.trials})")  # fmt: skip
     parts = profile(islands, with_intruders(base, 10), "multicopter")
     total = parts.pop("total")
-    print("where a flight's time goes (multicopter, 10 intruders, cProfile, cumulative):")
+    print("where a flight's time goes (multicopter, 10 intruders, reference cached, cProfile, cumulative):")
     for k, v in sorted(parts.items(), key=lambda kv: -kv[1]):
         print(f"  {k:18s} {v:6.3f} s  {100 * v / total:4.0f} %")
     print(f"  {'total':18s} {total:6.3f} s (profiled; about 2x the unprofiled wall)")

@@ -87,10 +87,30 @@ class IntruderSet:
         self.stoop = np.array([c.stoop_m_s for c in classes], float)
         self.pursuing = np.zeros(n, bool)
         self.done = np.zeros(n, bool)  # gave up: straight on from then
+        self._birds_left = int((self.class_code == BIRD_CODE).sum())  # birds that may still react
         self.pursuit_start_s = np.full(n, np.nan)
 
     def active(self, t_s: float) -> NDArray[np.bool_]:
         return self.appear_s <= t_s
+
+    def steps_out_of_reach(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_speed_m_s: float,
+                           reach_m: float) -> int:  # fmt: skip
+        """Whole steps for which no intruder can come within ``reach_m`` of the ownship nor change how it
+        flies (every active one flies a straight line: not pursuing, no CSV path) and none appears:
+        the steps a caller may fly at once. 0 when that cannot be promised."""
+        active = self.active(t_s)
+        steps = np.inf
+        if (~active).any():
+            steps = np.floor((self.appear_s[~active].min() - t_s) / dt_s) - 1
+        if not active.any():
+            return int(max(0, min(steps, 1e9)))
+        if self.trajectories or (active & self.pursuing & ~self.done).any():
+            return 0
+        idx = np.flatnonzero(active)
+        gap = np.linalg.norm(self.pos[idx] - own_pos, axis=1) - reach_m - 10.0 * dt_s * own_speed_m_s
+        closing = own_speed_m_s + np.maximum(np.linalg.norm(self.vel[idx], axis=1), self.max_speed[idx])
+        steps = min(steps, float(np.floor((gap / (closing * dt_s)).min())))
+        return int(max(0, steps))
 
     def step(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]) -> None:
         """Advance from ``t_s`` to ``t_s + dt_s``; an intruder appearing inside the step moves only from then."""
@@ -156,12 +176,15 @@ class IntruderSet:
         self.vel[idx] += dv * scale[:, None]
 
     def _bird_reactions(self, active: NDArray[np.bool_], own_pos: NDArray[np.float64]) -> None:
+        if not self._birds_left:
+            return
         near = active & (self.class_code == BIRD_CODE) & ~self.reacted
         if not near.any():
             return
         near &= np.linalg.norm(self.pos - own_pos, axis=1) <= self.birds.range_m
         for i in np.flatnonzero(near):  # once per bird, seeded: the same seed gives the same reactions
             self.reacted[i] = True
+            self._birds_left -= 1
             u = self.rng.random()
             if u < self.birds.dive_p:
                 self.vel[i, 2] = -self.birds.dive_m_s

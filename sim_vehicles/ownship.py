@@ -155,6 +155,43 @@ class Ownship:
         )
 
     # ------------------------------------------------------------- dynamics
+    def steady_steps(self, dt_s: float) -> int:
+        """How many whole steps of ``dt_s`` the ownship will fly in a steady state — cruise on a leg of
+        its route at its cruise speed and altitude straight at the waypoint, or the vertical climb of a
+        take-off or descent of a landing at its rate — before that state ends (the waypoint's turn,
+        the altitude): the steps ``coast`` may take at once. 0 when it is in no steady state."""
+        s, c = self.s, self.config
+        if self.mode in ("takeoff", "land") and s.speed_m_s == 0.0:
+            rate = c.climb_m_s if self.mode == "takeoff" else c.descent_m_s
+            return max(0, int(abs(self.target_alt_m - s.z_m) / (rate * dt_s)) - 2)
+        if self.mode != "route" or self.wp >= len(self.route) - 1 or abs(self.target_alt_m - s.z_m) > 1e-6:
+            return 0
+        speed, course = self._guidance()
+        if s.speed_m_s != speed or abs((course - s.course_rad + math.pi) % (2 * math.pi) - math.pi) > 1e-9:
+            return 0
+        b = self.route[self.wp]
+        d = math.hypot(b[0] - s.x_m, b[1] - s.y_m) - max(self._turn_lead_m(), 30.0) - 2.0 * speed * dt_s
+        return max(0, int(d / (speed * dt_s)))
+
+    def coast(self, steps: int, dt_s: float) -> None:
+        """``steps`` steps of a steady state at once (see ``steady_steps``): what stepping would give,
+        up to rounding."""
+        s, c = self.s, self.config
+        if self.mode in ("takeoff", "land"):
+            rate = c.climb_m_s if self.mode == "takeoff" else -c.descent_m_s
+            s.vz_m_s = rate
+            s.z_m += rate * dt_s * steps
+            self.path_length_m += abs(rate) * dt_s * steps
+            for _ in range(steps):  # the same sum as stepping: timers compare against this clock
+                self.vertical_time_s += dt_s
+        else:
+            d = s.speed_m_s * dt_s * steps
+            s.x_m += d * math.sin(s.course_rad)
+            s.y_m += d * math.cos(s.course_rad)
+            self.path_length_m += d
+        for _ in range(steps):  # t accumulates as in step(): the same clock, bit for bit
+            s.t_s += dt_s
+
     def step(self, dt_s: float) -> None:
         s, c = self.s, self.config
         target_speed, target_course = self._guidance()

@@ -38,6 +38,16 @@ def reference_track(islands: Islands, route: str, configuration: str, dt_s: floa
     own.depart(0.0)
     samples = []
     while not own.landed and own.s.t_s < 20_000:
+        k = own.steady_steps(dt_s)
+        if k >= 10:  # steady climb, cruise or descent: many steps at once, every step still sampled
+            s = own.s
+            t, x0, y0 = s.t_s, s.x_m, s.y_m
+            dx, dy = s.speed_m_s * math.sin(s.course_rad) * dt_s, s.speed_m_s * math.cos(s.course_rad) * dt_s
+            for i in range(1, k + 1):
+                t += dt_s
+                samples.append((t, x0 + dx * i, y0 + dy * i))
+            own.coast(k, dt_s)
+            continue
         own.step(dt_s)
         samples.append((own.s.t_s, own.s.x_m, own.s.y_m))
     assert own.touchdown_s is not None, "reference flight did not land"

@@ -29,6 +29,11 @@ class DetectionSensor:
         self._pending: deque[tuple[float, TrackBatch]] = deque()
         self.dropped = 0
 
+    @property
+    def idle(self) -> bool:
+        """Nothing observed and not yet delivered (a latency queue empty)."""
+        return not self._pending
+
     def sweep(self, t_s: float, intruders: IntruderSet, own_pos: NDArray[np.float64]) -> TrackBatch:
         """Observe now; return what arrives now (observations at least ``latency_s`` old)."""
         m = self.model
@@ -45,8 +50,14 @@ class DetectionSensor:
             keep = self.rng.random(idx.size) >= m.dropout_p
             self.dropped += int((~keep).sum())
             idx = idx[keep]
-        pos = intruders.pos[idx] + self.rng.normal(0.0, m.position_sigma_m, (idx.size, 3))
-        vel = intruders.vel[idx] + self.rng.normal(0.0, m.velocity_sigma_m_s, (idx.size, 3))
+        # no draws for a noise-free sensor (the default): nothing to add, and the generator's stream is
+        # left to what does use it (dropouts, bird reactions)
+        pos = intruders.pos[idx]
+        vel = intruders.vel[idx]
+        if m.position_sigma_m > 0:
+            pos = pos + self.rng.normal(0.0, m.position_sigma_m, (idx.size, 3))
+        if m.velocity_sigma_m_s > 0:
+            vel = vel + self.rng.normal(0.0, m.velocity_sigma_m_s, (idx.size, 3))
         batch = TrackBatch.of(
             intruders.track_id[idx],
             t_s,

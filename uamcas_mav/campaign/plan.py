@@ -19,12 +19,13 @@ class Flight:
     cas: bool
     hover_timeout_s: float | None = None
     seed: int = 0
+    envelope: str = "concentric"  # or "intersecting" (forward flight; docs/campaign.md)
 
     @property
-    def key(self) -> tuple[str, str, bool, float, int]:
+    def key(self) -> tuple[str, str, bool, float, str, int]:
         """Sort key: the same flights always come out in the same order."""
         ht = -1.0 if self.hover_timeout_s is None else self.hover_timeout_s
-        return (Path(self.scenario).stem, self.configuration, not self.cas, ht, self.seed)
+        return (Path(self.scenario).stem, self.configuration, not self.cas, ht, self.envelope, self.seed)
 
 
 def find_scenarios(root: Path = SCENARIO_ROOT, pattern: str = "*") -> list[Path]:
@@ -45,14 +46,18 @@ def plan_flights(
     *,
     cas: tuple[bool, ...] = (True, False),
     hover_timeouts: tuple[float | None, ...] = (None,),
+    envelopes: tuple[str, ...] = ("concentric",),
     seed: int = 0,
 ) -> list[Flight]:
-    """Every combination. A hover time-out changes only flights with CAS (without it nobody hovers)."""
+    """Every combination. A hover time-out or an envelope shape changes only flights with CAS
+    (without it nobody hovers, and no envelope is looked at)."""
     flights = {
-        Flight(str(s), c, on, ht if on else None, seed)
+        Flight(str(s), c, on, ht if on else None, seed, e if on else "concentric")
         for s in scenarios
         for c in configurations
         for on in cas
         for ht in hover_timeouts
+        for e in envelopes
+        if ht is None or e == envelopes[0]  # a sweep with the first shape only
     }
     return sorted(flights, key=lambda f: f.key)

@@ -60,7 +60,11 @@ class _Rows:
     """Look-ups into the result rows."""
 
     def __init__(self, rows: list[dict[str, Any]]) -> None:
-        self.rows = [r for r in rows if r.get("hover_timeout_s") is None]
+        shapes = {_shape(r) for r in rows if r["cas"]}
+        self.shape = "concentric" if "concentric" in shapes or not shapes else min(shapes)
+        plain = [r for r in rows if r.get("hover_timeout_s") is None]
+        self.rows = [r for r in plain if not r["cas"] or _shape(r) == self.shape]
+        self.other_shape = [r for r in plain if r["cas"] and _shape(r) != self.shape]
         self.sweep = [r for r in rows if r.get("hover_timeout_s") is not None]
         self.configs = [c for c in CONFIGURATION_NAMES if any(r["configuration"] == c for r in self.rows)]
 
@@ -79,6 +83,10 @@ class _Rows:
 
     def named(self, kind: str) -> list[str]:
         return sorted({r["scenario"] for r in self.rows if _kind(r) == kind})
+
+
+def _shape(r: dict[str, Any]) -> str:
+    return str(r.get("envelope", "concentric"))
 
 
 def _kind(r: dict[str, Any]) -> str:
@@ -109,6 +117,8 @@ def write_report(rows: list[dict[str, Any]], islands: Islands, out: Path, figure
     lines += _energy(R, islands)
     if R.sweep:
         lines += _sweep(R)
+    if R.other_shape:
+        lines += _shapes(R)
     if figures:
         lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]
     path = out / "report.md"
@@ -328,6 +338,30 @@ def _energy(R: _Rows, islands: Islands) -> list[str]:
     out += _table(("row", "configuration", "hover (s)", "D_A (s)", "energy (kWh)", "more than the reference (kWh)"),
                   rows)  # fmt: skip
     return [*out, "", "(flights that land at V2 only: a diversion flies a different, shorter trip)", ""]
+
+
+def _shapes(R: _Rows) -> list[str]:
+    other = R.other_shape[0]["envelope"]
+    out = [f"## Envelope shapes: {R.shape} (above) vs {other} in forward flight", ""]
+    out += [f"The same flights with CAS, the forward-flight envelopes as {other} circles (each level the union of a "
+            "circle on the ownship and one half a radius ahead; vertical flight keeps the circles).", ""]  # fmt: skip
+    rows, worse, better = [], 0, 0
+    for r in sorted(R.other_shape, key=lambda r: (r.get("spec_row") or 0, r["scenario"], r["configuration"])):
+        if _kind(r) != "airborne":
+            continue
+        base = R.get("airborne", _row(r), r["configuration"], True)
+        if base is None:
+            continue
+        d_cpa = (r["cpa_m"] or 0.0) - (base["cpa_m"] or 0.0)
+        better += d_cpa > 1.0
+        worse += d_cpa < -1.0
+        rows.append((_row(r), r["configuration"], _fmt(base["cpa_m"]), _fmt(r["cpa_m"]), _fmt(base["air_delay_s"], 1),
+                     _fmt(r["air_delay_s"], 1), "yes" if base["collision"] else "no", "yes" if r["collision"] else "no",
+                     " > ".join(m for m in manoeuvre_sequence(r["events"]) if m != "DepartOnRoute")))  # fmt: skip
+    out += _table(("row", "configuration", f"CPA {R.shape} (m)", f"CPA {other} (m)", f"D_A {R.shape} (s)",
+                   f"D_A {other} (s)", f"collision {R.shape}", f"collision {other}", f"manoeuvres ({other})"),
+                  rows)  # fmt: skip
+    return [*out, "", f"CPA larger with {other} envelopes in {better} flights, smaller in {worse}.", ""]
 
 
 def _sweep(R: _Rows) -> list[str]:

@@ -27,21 +27,33 @@ from uamcas_mav.scenario import load_scenario
 Mode = Literal["inprocess", "mavlink"]
 
 
+#: the intersecting shape's second circle, in radii ahead (docs/campaign.md)
+FORWARD_SHIFT = 0.5
+
+
 @lru_cache(maxsize=8)
-def _islands(hover_timeout_s: float | None) -> Islands:
-    """The shipped islands with the campaign's hover time-out (one load per worker and value)."""
+def _islands(hover_timeout_s: float | None, envelope: str = "concentric") -> Islands:
+    """The shipped islands with the campaign's hover time-out and forward-flight envelope shape (one
+    load per worker and value)."""
     base = load_islands()
     airborne = dataclasses.replace(base.manoeuvres.airborne, hover_timeout_s=hover_timeout_s)
-    return dataclasses.replace(base, manoeuvres=dataclasses.replace(base.manoeuvres, airborne=airborne))
+    islands = dataclasses.replace(base, manoeuvres=dataclasses.replace(base.manoeuvres, airborne=airborne))
+    if envelope == "concentric":
+        return islands
+    shift = FORWARD_SHIFT if envelope == "intersecting" else 0.0
+    configs = islands.configurations
+    by_name = {n: dataclasses.replace(c, envelope=dataclasses.replace(c.envelope, shape=envelope, forward_shift=shift))
+               for n, c in configs.by_name.items()}  # fmt: skip
+    return dataclasses.replace(islands, configurations=dataclasses.replace(configs, by_name=by_name))
 
 
 #: reference flights per hover time-out, kept for the worker's life (each is a whole flight to simulate)
-_REFERENCES: dict[float | None, References] = {}
+_REFERENCES: dict[tuple[float | None, str], References] = {}
 
 
 def fly(flight: Flight, mode: Mode = "inprocess") -> dict[str, Any]:
     """One flight -> its result row."""
-    islands = _islands(flight.hover_timeout_s)
+    islands = _islands(flight.hover_timeout_s, flight.envelope)
     scenario = load_scenario(flight.scenario, islands)
     if mode == "inprocess":
         from uamcas_mav.tools.fasttime import fly as fly_fast
@@ -52,21 +64,22 @@ def fly(flight: Flight, mode: Mode = "inprocess") -> dict[str, Any]:
             flight.configuration,
             cas=flight.cas,
             seed=flight.seed,
-            references=_REFERENCES.setdefault(flight.hover_timeout_s, {}),
+            references=_REFERENCES.setdefault((flight.hover_timeout_s, flight.envelope), {}),
         ).to_json()
     else:
         from uamcas_mav.tools.run import fly as fly_mavlink
 
         with tempfile.TemporaryDirectory(prefix="uamcas-campaign-") as tmp:
             data = None
-            if flight.hover_timeout_s is not None:  # the daemon reads its islands from files
+            if flight.hover_timeout_s is not None or flight.envelope != "concentric":  # the daemon reads files
                 data = Path(tmp) / "islands"
-                _write_islands(data, flight.hover_timeout_s)
+                _write_islands(data, flight.hover_timeout_s, flight.envelope)
             result = fly_mavlink(
                 islands, Path(flight.scenario), flight.configuration, cas=flight.cas, seed=flight.seed,
                 workdir=Path(tmp) / "run", islands_dir=data,
             )  # fmt: skip
     result["hover_timeout_s"] = flight.hover_timeout_s
+    result["envelope"] = flight.envelope
     result["kind"], result["spec_row"] = scenario.kind, scenario.spec_row
     result["scenario_file"] = _shown(Path(flight.scenario))
     return result
@@ -80,16 +93,19 @@ def _shown(path: Path) -> str:
         return path.as_posix()
 
 
-def _write_islands(folder: Path, hover_timeout_s: float) -> None:
+def _write_islands(folder: Path, hover_timeout_s: float | None, envelope: str) -> None:
     folder.mkdir(parents=True)
     for f in DATA_DIR.glob("*.toml"):
         shutil.copy(f, folder / f.name)
-    m = folder / "manoeuvres.toml"
-    lines = [
-        f"hover_timeout_s = {hover_timeout_s!r}" if line.startswith("hover_timeout_s") else line
-        for line in m.read_text().splitlines()
-    ]
-    m.write_text("\n".join(lines) + "\n")
+    if hover_timeout_s is not None:
+        _edit(folder / "manoeuvres.toml", "hover_timeout_s", f"hover_timeout_s = {hover_timeout_s!r}")
+    if envelope != "concentric":
+        _edit(folder / "configurations.toml", "shape", f'shape = "{envelope}"\nforward_shift = {FORWARD_SHIFT!r}')
+
+
+def _edit(path: Path, key: str, replacement: str) -> None:
+    lines = [replacement if line.split("=")[0].strip() == key else line for line in path.read_text().splitlines()]
+    path.write_text("\n".join(lines) + "\n")
 
 
 def _fly_star(args: tuple[Flight, Mode]) -> dict[str, Any]:

@@ -196,14 +196,14 @@ class AirborneEngine:
                 self._phase is Phase.CLEAR
                 and not self._in_collision
                 and T.newest_first_seen < now_s - self._tracking.detect_window_s
-                and horiz.min() > env.caution_m
+                and horiz.min() > env.caution_reach_m
             ):
                 self._threat_src = None
                 return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
             rng = np.hypot(horiz, rel3[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").
             rate_x_rng = _ONES3 @ (rel3 * (T.vel3 - own_col[:, 1:]))
-            level = env.levels(horiz, rel3[2])
+            level = env.levels(horiz, rel3[2], self._ahead(env, own, rel3))
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
             threat = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
             urgency = threat * 1e9 - rng
@@ -268,6 +268,13 @@ class AirborneEngine:
             if now_s - self._recover_since >= self._params.recovery_s:
                 self._go(now_s, Phase.CLEAR, None, "back on the route", out)
                 self._recover_since = None
+
+    def _ahead(self, env: Envelope, own: OwnState, rel3: np.ndarray) -> np.ndarray | None:
+        """Each track's distance ahead along the ground track: what an intersecting envelope needs."""
+        speed = math.hypot(own.ve_m_s, own.vn_m_s)
+        if env.shape != "intersecting" or env is not self._cfg.envelope or speed < 1.0:
+            return None  # the shape is forward flight's: vertical flight keeps its circles
+        return (rel3[0] * own.ve_m_s + rel3[1] * own.vn_m_s) / speed
 
     def _threat_after_resume(self, own: OwnState, pos: np.ndarray, rows: slice | None = None) -> bool:
         """Would a track be a threat once the ownship resumes its route?

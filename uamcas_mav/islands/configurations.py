@@ -21,32 +21,60 @@ NONE, CAUTION, WARNING, COLLISION = 0, 1, 2, 3
 
 @dataclass(frozen=True)
 class Envelope:
-    """Concentric cylinders around the ownship: radius and vertical half-height per level.
+    """Cylinders around the ownship: radius and vertical half-height per level.
 
-    ``shape`` is carried so that other shapes (the intersecting circles of forward flight
-    proposed in the earlier UAM-CAS work) can be added beside ``concentric``.
+    ``concentric``: circles centred on the ownship (the paper). ``intersecting`` (the earlier
+    UAM-CAS work's proposal for forward flight): each level is the union of two intersecting circles
+    of its radius, one centred on the ownship and one ``forward_shift`` radii ahead along its ground
+    track — the same width abeam, reaching farther ahead, as far behind.
     """
 
-    shape: Literal["concentric"]
+    shape: Literal["concentric", "intersecting"]
     caution_m: float
     warning_m: float
     collision_m: float
     caution_half_height_m: float
     warning_half_height_m: float
     collision_half_height_m: float
+    forward_shift: float = 0.0  # intersecting: the second circle's centre, in radii ahead
     _radii_ascending: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _half_heights_ascending: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
-    def levels(self, horizontal_m: NDArray[np.float64], vertical_m: NDArray[np.float64]) -> NDArray[np.int64]:
+    @property
+    def caution_reach_m(self) -> float:
+        """The farthest horizontal distance the caution envelope reaches (ahead, when intersecting)."""
+        return self.caution_m * (1.0 + self.forward_shift)
+
+    def levels(
+        self,
+        horizontal_m: NDArray[np.float64],
+        vertical_m: NDArray[np.float64],
+        ahead_m: NDArray[np.float64] | None = None,
+    ) -> NDArray[np.int64]:
         """Innermost envelope each point is inside (NONE..COLLISION), vectorised.
 
         The envelopes are nested (checked on load): a point is inside level k when both its
         horizontal and vertical distance are within level k's, so the level is 3 minus the larger
-        of the two counts of radii (ascending) that the distances exceed.
+        of the two counts of radii (ascending) that the distances exceed. ``ahead_m`` (the point's
+        distance ahead along the ownship's ground track) is what the intersecting shape needs: a
+        point is within radius R of the forward circle when h^2 - 2 a s R + s^2 R^2 <= R^2, so its
+        distance to that circle's centre, measured in radii, counts like h does for the other.
         """
-        outside_h = self._radii_ascending.searchsorted(horizontal_m)  # radii strictly below h
+        if self.shape == "intersecting" and ahead_m is not None and self.forward_shift > 0:
+            outside_h = np.minimum(
+                self._radii_ascending.searchsorted(horizontal_m), self._outside_forward(horizontal_m, ahead_m)
+            )
+        else:
+            outside_h = self._radii_ascending.searchsorted(horizontal_m)  # radii strictly below h
         outside_v = self._half_heights_ascending.searchsorted(np.abs(vertical_m))
         return 3 - np.maximum(outside_h, outside_v)
+
+    def _outside_forward(self, h: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.int64]:
+        """How many radii (ascending) each point is outside of, for the circles ahead."""
+        r = self._radii_ascending[:, None]
+        sr = self.forward_shift * r
+        inside = h[None, :] ** 2 - 2.0 * a[None, :] * sr + sr**2 <= r**2  # (3 levels, n)
+        return (~inside).sum(axis=0) if inside.size else np.zeros(0, np.int64)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_radii_ascending", np.array([self.collision_m, self.warning_m, self.caution_m]))
@@ -104,7 +132,6 @@ class Configuration:
     mav_type: int  # what the simulated autopilot announces in HEARTBEAT
     power: Power | None = None  # the energy proxy's airframe (campaign); None: no energy figure
 
-
     def turn_rate_rad_s(self, speed_m_s: float) -> float:
         """Heading rate available at a speed: fixed (multicopter) or g tan(bank) / V (winged)."""
         if self.max_bank_rad is None:
@@ -125,7 +152,8 @@ class Configurations:
 
 
 def _envelope(t: Table) -> Envelope:
-    shape = t.str("shape", choices=("concentric",))
+    shape = t.str("shape", choices=("concentric", "intersecting"))
+    shift = t.float("forward_shift", min=0.0, max=1.0, exclusive_min=True) if shape == "intersecting" else 0.0
     env = Envelope(
         shape=shape,  # type: ignore[arg-type]  # checked by choices
         caution_m=t.float("caution_m", min=0.0, exclusive_min=True),
@@ -134,6 +162,7 @@ def _envelope(t: Table) -> Envelope:
         caution_half_height_m=t.float("caution_half_height_m", min=0.0, exclusive_min=True),
         warning_half_height_m=t.float("warning_half_height_m", min=0.0, exclusive_min=True),
         collision_half_height_m=t.float("collision_half_height_m", min=0.0, exclusive_min=True),
+        forward_shift=shift,
     )
     if not env.caution_m > env.warning_m > env.collision_m:
         raise t.error(

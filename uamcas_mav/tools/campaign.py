@@ -36,7 +36,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="after S s of hovering, avoid by a heading change instead; repeat for a sweep",
     )
-    p.add_argument("--no-cas-only", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument(
+        "--envelope",
+        choices=("concentric", "intersecting", "both"),
+        default="concentric",
+        help="forward-flight envelope shape: the paper's circles, intersecting circles, or both compared",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=main)
@@ -46,7 +51,8 @@ def main(args: argparse.Namespace) -> int:
     started = time.monotonic()
     scenarios = find_scenarios(args.scenario_root, args.scenarios)
     timeouts: tuple[float | None, ...] = (None, *args.hover_timeout) if args.hover_timeout else (None,)
-    flights = plan_flights(scenarios, args.configs, hover_timeouts=timeouts, seed=args.seed)
+    shapes = ("concentric", "intersecting") if args.envelope == "both" else (args.envelope,)
+    flights = plan_flights(scenarios, args.configs, hover_timeouts=timeouts, envelopes=shapes, seed=args.seed)
     rows = fly_all(flights, mode=args.mode, jobs=max(1, args.jobs), progress=not args.no_progress)
     write_results(rows, args.out)
     islands = load_islands()

@@ -37,6 +37,7 @@ from uamcas_mav.islands import Islands
 from uamcas_mav.scenario import Scenario
 
 _GROUND_CHECK_DT_S = 1.0
+_MIN_COAST_STEPS = 10
 
 
 @dataclass(frozen=True)
@@ -114,8 +115,10 @@ def fly(
     dt_s: float = 0.1,
     max_flight_s: float = 7200.0,
     references: References | None = None,
+    coast: bool = True,
 ) -> FlightResult:
-    """``references``: reference flights already flown with these islands (filled as it goes)."""
+    """``references``: reference flights already flown with these islands (filled as it goes).
+    ``coast``: fly the quiet stretches of steady cruise many steps at once (see the loop)."""
     geo = islands.geography
     rng = np.random.default_rng(seed)
     t0 = scenario.departure_s
@@ -181,8 +184,32 @@ def fly(
     n = 0
     # CPA work only where it can matter: nearer than the best so far or than the warning envelope's reach.
     reach_m = math.hypot(env.warning_m, env.warning_half_height_m)
+    # Coasting: where the ownship is in steady cruise, the engine idle and every intruder beyond the
+    # sensor's (and any behaviour's) reach on a straight line, many steps are flown at once — the
+    # same states up to rounding, the CPA over them in closed form (relative motion is linear there).
+    far_m = max(scenario.sensor.range_m, intruders.pursue_range_m, intruders.birds.range_m)
+    cruise_m_s = islands.configurations[configuration].cruise_m_s
+    state = own.own_state()
     while not own.landed and t - depart_s < max_flight_s:
-        state = own.own_state()
+        if coast and (engine is None or (engine.phase is Phase.CLEAR and not engine.tracks.size)) and sensor.idle:
+            k = own.steady_steps(dt_s)
+            if k >= _MIN_COAST_STEPS:
+                k = min(k, intruders.steps_out_of_reach(t, dt_s, state.position(), cruise_m_s, far_m))
+            if k >= _MIN_COAST_STEPS:
+                active = intruders.active(t)
+                if active.any():
+                    c = cpa(intruders.pos[active] - state.position(), intruders.vel[active] - state.velocity(),
+                            k * dt_s)  # fmt: skip
+                    j = int(np.argmin(c.distance_m))
+                    if c.distance_m[j] < best[0]:
+                        best = (float(c.distance_m[j]), float(c.horizontal_m[j]), float(c.vertical_m[j]),
+                                t + float(c.t_s[j]))  # fmt: skip
+                intruders.step(t, k * dt_s, state.position(), state.velocity())
+                own.coast(k, dt_s)
+                t = own.s.t_s
+                n += k
+                state = own.own_state()
+                continue
         if engine is not None and n % sense_every == 0:
             batch = sensor.sweep(t, intruders, state.position())
             if len(batch) or engine.tracks.size or engine.phase is not Phase.CLEAR:
@@ -196,11 +223,11 @@ def fly(
         own.step(dt_s)
         t = own.s.t_s
         n += 1
+        state = own.own_state()  # the next step's, too
         active = intruders.active(t)
         if active.any():
-            now = own.own_state()
-            rel = intruders.pos[active] - now.position()
-            relv = intruders.vel[active] - now.velocity()
+            rel = intruders.pos[active] - state.position()
+            relv = intruders.vel[active] - state.velocity()
             near = np.linalg.norm(rel, axis=1) - np.linalg.norm(relv, axis=1) * dt_s <= max(best[0], reach_m)
             if not near.any():
                 continue
