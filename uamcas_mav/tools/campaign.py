@@ -9,11 +9,7 @@ import os
 import time
 from pathlib import Path
 
-from uamcas_mav.campaign.figures import write_figures
 from uamcas_mav.campaign.plan import SCENARIO_ROOT, find_scenarios, plan_flights
-from uamcas_mav.campaign.report import write_report
-from uamcas_mav.campaign.results import write_results
-from uamcas_mav.campaign.runner import fly_all
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 
@@ -48,6 +44,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    # here, not at the top: every `uamcas` command (the daemon too) would pay for matplotlib's import
+    from uamcas_mav.campaign.figures import write_figures
+    from uamcas_mav.campaign.report import write_report
+    from uamcas_mav.campaign.results import write_results
+    from uamcas_mav.campaign.runner import fly_all
+
     started = time.monotonic()
     scenarios = find_scenarios(args.scenario_root, args.scenarios)
     timeouts: tuple[float | None, ...] = (None, *args.hover_timeout) if args.hover_timeout else (None,)

@@ -120,6 +120,7 @@ def fly(
     """``references``: reference flights already flown with these islands (filled as it goes).
     ``coast``: fly the quiet stretches of steady cruise many steps at once (see the loop)."""
     geo = islands.geography
+    references = {} if references is None else references  # one flight flies each reference once
     rng = np.random.default_rng(seed)
     t0 = scenario.departure_s
     intruders = IntruderSet(
