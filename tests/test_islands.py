@@ -82,7 +82,7 @@ BAD = [
     (
         "configurations.toml",
         'shape = "concentric"',
-        'shape = "intersecting"',
+        'shape = "triangular"',
         "configurations.multicopter.envelope.shape",
         "unknown value",
     ),
