@@ -53,6 +53,17 @@ def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> No
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
 
 
+@pytest.mark.realstack(wall_s=120)
+def test_arducopter_flies_a_parallel_offset_as_a_moving_guided_target(islands, tmp_path) -> None:
+    """Row 7 (a drone ahead, same direction): the offset path is a guided target moved ahead as the
+    vehicle flies (re-sent DO_REPOSITION), then the mission resumes; ArduCopter flies it."""
+    require_stack("ardupilot")
+    row7 = ROOT / "scenarios/airborne/07_drone_same_direction_predictable.toml"
+    r = fly_on_stack(islands, row7, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path)
+    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "ParallelOffset 2000 m right")
+    assert r["cpa_horizontal_m"] > 900.0  # beside the drone on the offset path (the warning radius is 830 m)
+
+
 @pytest.mark.realstack(wall_s=480)
 @pytest.mark.xdist_group("px4")  # the PX4 flights one after the other: PX4 starved of CPU times its protocols out
 def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None:
