@@ -94,10 +94,12 @@ class IntruderSet:
         return self.appear_s <= t_s
 
     def steps_out_of_reach(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_speed_m_s: float,
-                           reach_m: float) -> int:  # fmt: skip
+                           reach_m: float, range_m: float | None = None) -> int:  # fmt: skip
         """Whole steps for which no intruder can come within ``reach_m`` of the ownship nor change how it
         flies (every active one flies a straight line: not pursuing, no CSV path) and none appears:
-        the steps a caller may fly at once. 0 when that cannot be promised."""
+        the steps a caller may fly at once. With ``range_m`` (a sensor's range, beyond ``reach_m``),
+        an intruder within it must also stay within it, and one beyond it beyond it: the sensor then
+        sees the same intruders all along. 0 when that cannot be promised."""
         active = self.active(t_s)
         steps = np.inf
         if (~active).any():
@@ -107,7 +109,11 @@ class IntruderSet:
         if self.trajectories or (active & self.pursuing & ~self.done).any():
             return 0
         idx = np.flatnonzero(active)
-        gap = np.linalg.norm(self.pos[idx] - own_pos, axis=1) - reach_m - 10.0 * dt_s * own_speed_m_s
+        d = np.linalg.norm(self.pos[idx] - own_pos, axis=1)
+        gap = d - reach_m
+        if range_m is not None:
+            gap = np.where(d <= range_m, np.minimum(gap, range_m - d), d - range_m)
+        gap -= 10.0 * dt_s * own_speed_m_s
         closing = own_speed_m_s + np.maximum(np.linalg.norm(self.vel[idx], axis=1), self.max_speed[idx])
         steps = min(steps, float(np.floor((gap / (closing * dt_s)).min())))
         return int(max(0, steps))

@@ -164,13 +164,17 @@ class Ownship:
         if self.mode in ("takeoff", "land") and s.speed_m_s == 0.0:
             rate = c.climb_m_s if self.mode == "takeoff" else c.descent_m_s
             return max(0, int(abs(self.target_alt_m - s.z_m) / (rate * dt_s)) - 2)
-        if self.mode != "route" or self.wp >= len(self.route) - 1 or abs(self.target_alt_m - s.z_m) > 1e-6:
+        if self.mode != "route" or abs(self.target_alt_m - s.z_m) > 1e-6:
             return 0
         speed, course = self._guidance()
         if s.speed_m_s != speed or abs((course - s.course_rad + math.pi) % (2 * math.pi) - math.pi) > 1e-9:
             return 0
         b = self.route[self.wp]
-        d = math.hypot(b[0] - s.x_m, b[1] - s.y_m) - max(self._turn_lead_m(), 30.0) - 2.0 * speed * dt_s
+        if self.wp < len(self.route) - 1:
+            end_m = max(self._turn_lead_m(), 30.0)  # the fly-by turn
+        else:  # the final leg: until the approach profile of _approach starts to brake
+            end_m = speed * speed / (2.0 * 0.9 * c.decel_m_s2) + _ARRIVE_M / 2
+        d = math.hypot(b[0] - s.x_m, b[1] - s.y_m) - end_m - 2.0 * speed * dt_s
         return max(0, int(d / (speed * dt_s)))
 
     def coast(self, steps: int, dt_s: float) -> None:

@@ -87,3 +87,27 @@ def test_decide_cli_reports_a_bad_scenario_cleanly(tmp_path) -> None:
     )
     assert proc.returncode == 2
     assert "scenario.colour: unknown key" in proc.stderr and "Traceback" not in proc.stderr
+
+
+SHIPPED = sorted((ROOT / "scenarios").glob("*/*.toml"))
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_skipping_what_decides_nothing_changes_no_decision(islands, path) -> None:
+    """The fast path (sensing windows in a quiet sky, steady stretches flown at once) against every step
+    stepped: the same decisions, the same outcome. Positions differ by rounding only, which can move a
+    later threshold crossing by a step or so (row 9, tilt-rotor: a diversion 0.1 s early, then 2 s)."""
+    scenario = load_scenario(path, islands)
+    refs: dict = {}
+    flights = (("multicopter", True), ("vectored_thrust", True), ("lift_cruise", False), ("tilt_rotor", False))
+    for config, cas in flights:
+        fast = fly(islands, scenario, config, cas=cas, references=refs)
+        slow = fly(islands, scenario, config, cas=cas, references=refs, coast=False)
+        kinds = [[(e.phase, e.action.split()[0], e.track) for e in r.events] for r in (fast, slow)]
+        assert kinds[0] == kinds[1], (config, cas)
+        assert max((abs(a.t_s - b.t_s) for a, b in zip(fast.events, slow.events, strict=True)), default=0.0) <= 2.5
+        assert (fast.collision, fast.warning_entered, fast.destination, fast.route) == (
+            slow.collision, slow.warning_entered, slow.destination, slow.route)  # fmt: skip
+        assert fast.cpa_m == pytest.approx(slow.cpa_m, abs=1.0)
+        assert fast.flight_time_s == pytest.approx(slow.flight_time_s, abs=2.5)
+        assert fast.counters == slow.counters, (config, cas)

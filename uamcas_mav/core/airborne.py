@@ -104,6 +104,7 @@ class AirborneEngine:
         self._in_collision: set[int] = set()
         self._recovered_from: int | None = None  # the track the last clear of conflict was about
         self._threat_src: tuple[np.ndarray, ...] | None = None
+        self._quiet = False
         self.collision_events = 0
 
     @property
@@ -113,6 +114,13 @@ class AirborneEngine:
     @property
     def tracks(self) -> TrackTable:
         return self._tracks
+
+    @property
+    def quiet(self) -> bool:
+        """The last step saw a quiet sky: clear (or diverting), every track trusted and beyond the
+        caution envelope's reach. Until a track comes that near or a new one appears, steps would decide nothing (what a
+        fast-time caller may skip)."""
+        return self._quiet
 
     def threats(self) -> dict[int, tuple[int, float, float]]:
         """Tracks inside their caution envelope (closing) or worse at the last step (valid until the
@@ -138,6 +146,7 @@ class AirborneEngine:
             raise TimeWentBackwards(f"step at {now_s} s after a step at {self._last_t} s")
         self._last_t = now_s
         self._threat_src = None
+        self._quiet = False
         out = _Out()
         if tracks is not None:
             self._tracks.ingest(tracks, now_s)
@@ -193,13 +202,13 @@ class AirborneEngine:
             rel3 = pos3 - own_col[:, :1]
             horiz = np.hypot(rel3[0], rel3[1])
             if (
-                self._phase is Phase.CLEAR
+                (self._phase is Phase.CLEAR or self._phase is Phase.DIVERTING)
                 and not self._in_collision
                 and T.newest_first_seen < now_s - self._tracking.detect_window_s
                 and horiz.min() > env.caution_reach_m
             ):
-                self._threat_src = None
-                return  # quiet sky: every track trusted and outside the caution radius, nothing to decide
+                self._quiet = True
+                return  # quiet sky (diverting too): every track trusted and outside the caution radius
             rng = np.hypot(horiz, rel3[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").
             rate_x_rng = _ONES3 @ (rel3 * (T.vel3 - own_col[:, 1:]))

@@ -118,7 +118,8 @@ def fly(
     coast: bool = True,
 ) -> FlightResult:
     """``references``: reference flights already flown with these islands (filled as it goes).
-    ``coast``: fly the quiet stretches of steady cruise many steps at once (see the loop)."""
+    ``coast``: skip what would decide nothing — sweeps and engine steps in a quiet sky, and steady
+    stretches flown many steps at once (see the loop); False: every step stepped, for comparison."""
     geo = islands.geography
     references = {} if references is None else references  # one flight flies each reference once
     rng = np.random.default_rng(seed)
@@ -188,38 +189,83 @@ def fly(
     # Coasting: where the ownship is in steady cruise, the engine idle and every intruder beyond the
     # sensor's (and any behaviour's) reach on a straight line, many steps are flown at once — the
     # same states up to rounding, the CPA over them in closed form (relative motion is linear there).
-    far_m = max(scenario.sensor.range_m, intruders.pursue_range_m, intruders.birds.range_m)
+    # Without CAS nobody looks at the sensor: only the behaviours' reach bounds a coast.
+    behaviour_m = max(intruders.pursue_range_m, intruders.birds.range_m)
+    far_m = max(scenario.sensor.range_m, behaviour_m) if engine is not None else behaviour_m
     cruise_m_s = islands.configurations[configuration].cruise_m_s
+    cfg = islands.configurations[configuration]
+    own_max_m_s = math.hypot(cfg.cruise_m_s, max(cfg.climb_m_s, cfg.descent_m_s))  # any mode, any phase
+    # Sensing windows: steps on which sweeping and stepping the engine would decide nothing, so skipped
+    # (the ownship and the intruders are still stepped, the CPA still watched). An idle engine (clear or
+    # diverting, no track): until an intruder could come into the sensor's range. A quiet one (the same,
+    # every track trusted and beyond the caution reach): until an intruder could come within that reach
+    # (or any behaviour's), or cross the sensor's range (no track appears or is lost), and shorter than a
+    # track's maximum age — and only for a sensor that draws no random numbers then, so that a skipped
+    # sweep cannot shift the seeded stream. Steady stretches inside a window are flown at once.
+    near_m = max(env.caution_reach_m, islands.configurations.vertical_envelope.caution_reach_m,
+                 intruders.pursue_range_m, intruders.birds.range_m)  # fmt: skip
+    quiet_ok = (
+        s.dropout_p == 0 and s.position_sigma_m == 0 and s.velocity_sigma_m_s == 0 and s.latency_s <= 0
+        and near_m < s.range_m
+    )  # fmt: skip
+    max_gap = max(0, int((islands.intruders.tracking.max_track_age_s - 0.5) / dt_s))
+    sense_at = 0  # the next step that senses
     state = own.own_state()
+
+    def window() -> int:
+        """Steps from now (a multiple of the sensing period) that need no sweep and no engine step."""
+        assert engine is not None
+        if engine.phase is not Phase.CLEAR and engine.phase is not Phase.DIVERTING:
+            return 0
+        if not engine.tracks.size:
+            k = intruders.steps_out_of_reach(t, dt_s, state.position(), own_max_m_s, s.range_m) if sensor.idle else 0
+        elif quiet_ok and engine.quiet:
+            k = min(max_gap, intruders.steps_out_of_reach(t, dt_s, state.position(), own_max_m_s, near_m, s.range_m))
+        else:
+            return 0
+        return k // sense_every * sense_every
+
+    def fly_steady(k: int) -> None:
+        """``k`` steps at once: the closest approach over them in closed form, then the states."""
+        nonlocal best, t, n, state
+        active = intruders.active(t)
+        if active.any():
+            c = cpa(intruders.pos[active] - state.position(), intruders.vel[active] - state.velocity(), k * dt_s)
+            j = int(np.argmin(c.distance_m))
+            if c.distance_m[j] < best[0]:
+                best = (float(c.distance_m[j]), float(c.horizontal_m[j]), float(c.vertical_m[j]), t + float(c.t_s[j]))
+        intruders.step(t, k * dt_s, state.position(), state.velocity())
+        own.coast(k, dt_s)
+        t = own.s.t_s
+        n += k
+        state = own.own_state()
+
     while not own.landed and t - depart_s < max_flight_s:
         if coast and (engine is None or (engine.phase is Phase.CLEAR and not engine.tracks.size)) and sensor.idle:
             k = own.steady_steps(dt_s)
             if k >= _MIN_COAST_STEPS:
                 k = min(k, intruders.steps_out_of_reach(t, dt_s, state.position(), cruise_m_s, far_m))
             if k >= _MIN_COAST_STEPS:
-                active = intruders.active(t)
-                if active.any():
-                    c = cpa(intruders.pos[active] - state.position(), intruders.vel[active] - state.velocity(),
-                            k * dt_s)  # fmt: skip
-                    j = int(np.argmin(c.distance_m))
-                    if c.distance_m[j] < best[0]:
-                        best = (float(c.distance_m[j]), float(c.horizontal_m[j]), float(c.vertical_m[j]),
-                                t + float(c.t_s[j]))  # fmt: skip
-                intruders.step(t, k * dt_s, state.position(), state.velocity())
-                own.coast(k, dt_s)
-                t = own.s.t_s
-                n += k
-                state = own.own_state()
+                fly_steady(k)
                 continue
-        if engine is not None and n % sense_every == 0:
+        if engine is not None and n >= sense_at and n % sense_every == 0:
             batch = sensor.sweep(t, intruders, state.position())
+            manoeuvred = False
             if len(batch) or engine.tracks.size or engine.phase is not Phase.CLEAR:
                 # an idle engine (clear sky, no track, nothing seen) would decide nothing: not stepped
                 result = engine.step(t, state, batch)
                 _record(events, result, own, islands)
+                manoeuvred = bool(result.manoeuvres)
                 for m in result.manoeuvres:
                     if isinstance(m, DivertTo):
                         destination = m.vertiport
+            w = window() if coast and not manoeuvred else 0
+            sense_at = n + w
+            if w and engine.tracks.size:  # quiet: the steady part of the window at once
+                k = min(own.steady_steps(dt_s), w)
+                if k >= _MIN_COAST_STEPS:
+                    fly_steady(k)
+                    continue
         intruders.step(t, dt_s, state.position(), state.velocity())
         own.step(dt_s)
         t = own.s.t_s
