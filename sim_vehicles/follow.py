@@ -78,9 +78,7 @@ class FlightFollower:
             hidden = (0.0, 0.0, 0.0)  # appears at math.inf until placed
             behaviour = BEHAVIOURS[e.behaviour]
             specs.append(IntruderSpec(e.track_id, codes[e.class_name], behaviour, math.inf, hidden, hidden))
-        self.intruders = IntruderSet(
-            specs, islands.intruders, caution_m, rng=self.rng
-        )
+        self.intruders = IntruderSet(specs, islands.intruders, caution_m, rng=self.rng)
         self.sensor = DetectionSensor(scenario.sensor, self.rng)
         self._sense_period_s = 1.0 / scenario.sensor.rate_hz
         self._last_t: float | None = None
@@ -100,7 +98,7 @@ class FlightFollower:
                 continue
             start = np.array([*p.meet_xy, p.altitude_m]) - p.velocity * eta_s
             s = self.intruders
-            s.appear_s[p.index], s.pos[p.index], s.vel[p.index] = t_s, start, p.velocity
+            s.place(p.index, t_s, start, p.velocity)
             self.pending.remove(p)
             self.placed.append({"track": int(s.track_id[p.index]), "t_s": t_s, "eta_s": eta_s,
                                 "meet_t_s": t_s + eta_s})  # fmt: skip

@@ -89,9 +89,39 @@ class IntruderSet:
         self.done = np.zeros(n, bool)  # gave up: straight on from then
         self._birds_left = int((self.class_code == BIRD_CODE).sum())  # birds that may still react
         self.pursuit_start_s = np.full(n, np.nan)
+        self.vel_version = 0  # changes whenever a velocity may have (what a sensor may cache on)
+        self._pursuers = 0  # pursuing and not given up
+        self._top_speed = np.zeros(n)  # the fastest each can close in without pursuing (per vel_version)
+        self._top_speed_key = -1
+        self._chasers_left = int(((self.behaviour == UNPREDICTABLE) | (self.behaviour == ERRATIC)).sum())
+        self._all_in_s = float(self.appear_s.max()) if n else -np.inf  # every intruder has appeared from then
+        # The fastest each can ever fly, whatever it does (a pursuit, a stoop, a bird's reaction): what
+        # bounds how soon it can come near. A CSV path's speeds are its own: unbounded here.
+        v0 = np.linalg.norm(self.vel, axis=1)
+        reaction = np.full(n, max(self.birds.dive_m_s, self.birds.climb_m_s))
+        vertical = np.maximum.reduce([self.climb, self.dive, reaction])
+        self.speed_bound = np.maximum.reduce([v0, np.hypot(np.maximum(self.max_speed, v0), vertical), self.stoop])
+        for i in self.trajectories:
+            self.speed_bound[i] = np.inf
+
+    def place(self, i: int, t_s: float, pos: NDArray[np.float64], vel: NDArray[np.float64]) -> None:
+        """Intruder ``i`` appears now, here, at this velocity (an encounter placed as the flight goes)."""
+        self.appear_s[i], self.pos[i], self.vel[i] = t_s, pos, vel
+        self._all_in_s = float(self.appear_s.max())
+        self.speed_bound[i] = max(self.speed_bound[i], float(np.linalg.norm(vel)))
+        self.vel_version += 1
 
     def active(self, t_s: float) -> NDArray[np.bool_]:
         return self.appear_s <= t_s
+
+    def relative(
+        self, t_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Positions and velocities of the intruders in the sky relative to the ownship; None if none is."""
+        if t_s >= self._all_in_s:
+            return (self.pos - own_pos, self.vel - own_vel) if self.track_id.shape[0] else None
+        active = self.active(t_s)
+        return (self.pos[active] - own_pos, self.vel[active] - own_vel) if active.any() else None
 
     def steps_out_of_reach(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_speed_m_s: float,
                            reach_m: float, range_m: float | None = None) -> int:  # fmt: skip
@@ -100,28 +130,51 @@ class IntruderSet:
         the steps a caller may fly at once. With ``range_m`` (a sensor's range, beyond ``reach_m``),
         an intruder within it must also stay within it, and one beyond it beyond it: the sensor then
         sees the same intruders all along. 0 when that cannot be promised."""
-        active = self.active(t_s)
+        if not self.track_id.shape[0]:
+            return 10**9  # an empty sky
+        if self._pursuers or (self.trajectories and t_s >= self.appear_s.min()):
+            return 0  # not every intruder in the sky flies a straight line
+        if self._top_speed_key != self.vel_version:
+            self._top_speed = np.maximum(np.linalg.norm(self.vel, axis=1), self.max_speed)
+            self._top_speed_key = self.vel_version
         steps = np.inf
-        if (~active).any():
+        if t_s >= self._all_in_s:  # the common case: every intruder in the sky, no masks
+            pos, top = self.pos, self._top_speed
+        else:
+            active = self.active(t_s)
             steps = np.floor((self.appear_s[~active].min() - t_s) / dt_s) - 1
-        if not active.any():
-            return int(max(0, min(steps, 1e9)))
-        if self.trajectories or (active & self.pursuing & ~self.done).any():
-            return 0
-        idx = np.flatnonzero(active)
-        d = np.linalg.norm(self.pos[idx] - own_pos, axis=1)
+            if not active.any():
+                return int(max(0, min(steps, 1e9)))
+            pos, top = self.pos[active], self._top_speed[active]
+        d = np.linalg.norm(pos - own_pos, axis=1)
         gap = d - reach_m
         if range_m is not None:
             gap = np.where(d <= range_m, np.minimum(gap, range_m - d), d - range_m)
         gap -= 10.0 * dt_s * own_speed_m_s
-        closing = own_speed_m_s + np.maximum(np.linalg.norm(self.vel[idx], axis=1), self.max_speed[idx])
-        steps = min(steps, float(np.floor((gap / (closing * dt_s)).min())))
+        steps = min(steps, float(np.floor((gap / ((own_speed_m_s + top) * dt_s)).min())))
         return int(max(0, steps))
+
+    def steps_beyond(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_speed_m_s: float,
+                     reach_m: float) -> int:  # fmt: skip
+        """Whole steps for which no intruder, appeared or appearing, can come within ``reach_m`` of the
+        ownship, at the fastest it can fly (``speed_bound``) whatever it does: a bound on distance only."""
+        active = self.active(t_s)
+        steps = np.inf
+        if (~active).any():
+            steps = np.floor((self.appear_s[~active].min() - t_s) / dt_s) - 1
+        if active.any():
+            d = np.linalg.norm(self.pos[active] - own_pos, axis=1) - reach_m
+            steps = min(steps, float(np.floor((d / ((own_speed_m_s + self.speed_bound[active]) * dt_s)).min())))
+        return int(max(0, min(steps, 1e9)))
 
     def step(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]) -> None:
         """Advance from ``t_s`` to ``t_s + dt_s``; an intruder appearing inside the step moves only from then."""
         if self.track_id.shape[0] == 0:
             return
+        if t_s >= self._all_in_s and not (self._chasers_left or self._birds_left or self.trajectories):
+            self.pos += self.vel * dt_s  # every one in the sky, on a straight line: what the general path gives
+            return
+        self.vel_version += 1  # velocities may change below (pursuit, reactions, a CSV path)
         active = self.active(t_s)
         if not self.trajectories and not (self.appear_s <= t_s + dt_s).any():
             return  # none has appeared, none appears within the step
@@ -146,6 +199,7 @@ class IntruderSet:
         rel = own_pos - self.pos
         start = unpred & ~self.pursuing & (np.linalg.norm(rel, axis=1) <= self.pursue_range_m)
         self.pursuing |= start
+        self._pursuers += int(start.sum())
         self.pursuit_start_s[start] = t_s
         chase = unpred & self.pursuing
         if not chase.any():
@@ -160,6 +214,8 @@ class IntruderSet:
             self.vel[quit, :2] *= (self.typical_speed[quit] / h)[:, None]
             self.vel[quit, 2] = 0.0
             self.done |= quit
+            self._chasers_left -= int(quit.sum())
+            self._pursuers -= int(quit.sum())
             chase &= ~quit
         idx = np.flatnonzero(chase)
         if idx.size == 0:

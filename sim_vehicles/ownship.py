@@ -56,6 +56,8 @@ class Ownship:
         self.s = OwnshipState(0.0, float(x), float(y), ground_z_m, 0.0, course, 0.0)
         self.mode: Mode = "landed"
         self.wp = 1  # index of the route point being flown to
+        self._lead_key: tuple[int, float] | None = None  # (wp, speed) of the fly-by distance kept
+        self._lead_m = 0.0
         self.target_alt_m = cruise_alt_m
         self.target_course_rad = course
         self.offset_m = 0.0
@@ -78,6 +80,7 @@ class Ownship:
         here = np.array([[self.s.x_m, self.s.y_m]])
         self.route = np.vstack([here, np.asarray(route_xy_m, float)])
         self.wp = 1
+        self._lead_key = None  # another route: its own fly-by distances
         self.cruise_alt_m = cruise_alt_m
         self.destination_z_m = destination_z_m
 
@@ -296,7 +299,14 @@ class Ownship:
             self.touchdown_s = s.t_s
 
     def _turn_lead_m(self) -> float:
-        """Fly-by distance before waypoint ``wp``: R tan(turn / 2), R = V / turn rate."""
+        """Fly-by distance before waypoint ``wp``: R tan(turn / 2), R = V / turn rate (kept per waypoint
+        and speed: asked every step, it changes only with them)."""
+        key = (self.wp, self.s.speed_m_s)
+        if key != self._lead_key:
+            self._lead_key, self._lead_m = key, self._turn_lead_now()
+        return self._lead_m
+
+    def _turn_lead_now(self) -> float:
         a, b, c = self.route[self.wp - 1], self.route[self.wp], self.route[self.wp + 1]
         turn = abs(
             (math.atan2(c[0] - b[0], c[1] - b[1]) - math.atan2(b[0] - a[0], b[1] - a[1]) + math.pi) % (2 * math.pi)

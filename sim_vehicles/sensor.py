@@ -28,6 +28,26 @@ class DetectionSensor:
         self.rng = rng
         self._pending: deque[tuple[float, TrackBatch]] = deque()
         self.dropped = 0
+        self._rows: NDArray[np.float64] | None = None  # speed, course, climb, class of the last sweep
+        self._rows_key: tuple[int, bytes] | None = None
+
+    def _fields(self, t_s: float, idx: NDArray[np.int64], intruders: IntruderSet, pos: NDArray[np.float64],
+                vel: NDArray[np.float64]) -> NDArray[np.float64]:  # fmt: skip
+        """The batch's (8, n) matrix. Speed, course, climb and class change only when an intruder's
+        velocity does (its ``vel_version``): while the same intruders are seen, those rows are reused."""
+        f = np.empty((8, idx.size))
+        f[0] = t_s
+        f[1:4] = pos.T
+        key = (intruders.vel_version, idx.tobytes())
+        if self._rows_key == key and self._rows is not None and self.model.velocity_sigma_m_s == 0:
+            f[4:] = self._rows
+        else:
+            f[4] = np.hypot(vel[:, 0], vel[:, 1])
+            f[5] = course_of(vel[:, 0], vel[:, 1])
+            f[6] = vel[:, 2]
+            f[7] = intruders.class_code[idx]
+            self._rows, self._rows_key = f[4:].copy(), key
+        return f
 
     @property
     def idle(self) -> bool:
@@ -42,7 +62,8 @@ class DetectionSensor:
         active = intruders.active(t_s)
         if not active.any() and not self._pending:
             return _EMPTY  # nothing in the sky yet: no draws, no batch
-        seen = active & (np.linalg.norm(intruders.pos - own_pos, axis=1) <= m.range_m)
+        rel = intruders.pos - own_pos
+        seen = active & (np.einsum("ij,ij->i", rel, rel) <= m.range_m * m.range_m)
         idx = np.flatnonzero(seen)
         if idx.size == 0 and not self._pending:
             return _EMPTY
@@ -58,17 +79,7 @@ class DetectionSensor:
             pos = pos + self.rng.normal(0.0, m.position_sigma_m, (idx.size, 3))
         if m.velocity_sigma_m_s > 0:
             vel = vel + self.rng.normal(0.0, m.velocity_sigma_m_s, (idx.size, 3))
-        batch = TrackBatch.of(
-            intruders.track_id[idx],
-            t_s,
-            pos[:, 0],
-            pos[:, 1],
-            pos[:, 2],
-            np.hypot(vel[:, 0], vel[:, 1]),
-            course_of(vel[:, 0], vel[:, 1]),
-            vel[:, 2],
-            intruders.class_code[idx],
-        )
+        batch = TrackBatch.of_fields(intruders.track_id[idx], self._fields(t_s, idx, intruders, pos, vel), t_s)
         if m.latency_s <= 0:
             return batch
         self._pending.append((t_s, batch))

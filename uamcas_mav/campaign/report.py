@@ -227,6 +227,10 @@ def _why_not_raised(r: dict[str, Any]) -> str:
     return " > ".join(seq[1:]) or "no manoeuvre"
 
 
+#: CPAs closer than this are the same flight's (a flight that did not manoeuvre differs in the last digits only)
+_CPA_SAME_M = 1.0
+
+
 def _findings(R: _Rows, paper: Paper) -> list[str]:
     out = ["## The paper's five findings, checked", ""]
     rows_n = R.airborne_rows()
@@ -238,7 +242,7 @@ def _findings(R: _Rows, paper: Paper) -> list[str]:
             on, off = R.get("airborne", n, c, True), R.get("airborne", n, c, False)
             if on and off and on["cpa_m"] is not None and off["cpa_m"] is not None:
                 total += 1
-                if on["cpa_m"] > off["cpa_m"]:
+                if on["cpa_m"] > off["cpa_m"] + _CPA_SAME_M:
                     raised += 1
                 else:
                     lower.append(f"{n}/{c} ({_why_not_raised(on)})")

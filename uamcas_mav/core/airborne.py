@@ -216,7 +216,7 @@ class AirborneEngine:
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
             threat = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
             urgency = threat * 1e9 - rng
-            top = int(np.argmax(urgency))
+            top = int(urgency.argmax())
             top_level = int(threat[top])
             pos, rel = pos3.T, rel3.T  # (n, 3) views for the branches below
             # Kept as this step's arrays; turned into a dict only if someone asks (the daemon, at 1 Hz).
@@ -309,8 +309,12 @@ class AirborneEngine:
         for rel in (rel0, rel0 + relv * self._params.clear_hold_s):
             horiz = np.hypot(rel[:, 0], rel[:, 1])
             inside = (horiz <= env.caution_m) & (np.abs(rel[:, 2]) <= env.caution_half_height_m)
-            rate = np.einsum("ij,ij->i", rel, relv) / np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
-            if (inside & (rate <= self._params.closing_tolerance_m_s)).any():
+            if not inside.any():
+                continue
+            # range rate <= tolerance, as rate x range <= tolerance x range (no division, no norm call)
+            rate_x_rng = np.einsum("ij,ij->i", rel, relv)
+            rng = np.maximum(np.hypot(horiz, rel[:, 2]), 1e-9)
+            if (inside & (rate_x_rng <= self._params.closing_tolerance_m_s * rng)).any():
                 return True
         c = cpa(rel0, relv, self._params.conflict_horizon_s)
         return bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())

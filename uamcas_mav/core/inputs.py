@@ -34,9 +34,10 @@ class OwnState:
     @property
     def valid(self) -> bool:
         """A position and velocity the engine can trust (finite numbers)."""
-        return all(
-            math.isfinite(v)
-            for v in (self.t_s, self.x_m, self.y_m, self.z_m, self.ve_m_s, self.vn_m_s, self.vu_m_s, self.heading_rad)
+        # One sum, not eight checks (it runs every step): a NaN or an infinity anywhere makes it non-finite;
+        # so would a sum past 1e308, which no position, velocity or time of a flight comes near.
+        return math.isfinite(
+            self.t_s + self.x_m + self.y_m + self.z_m + self.ve_m_s + self.vn_m_s + self.vu_m_s + self.heading_rad
         )
 
     @property
@@ -95,12 +96,25 @@ class TrackBatch:
         fields = np.empty((len(FIELDS), ids.shape[0]))
         for row, value in enumerate((t_s, x_m, y_m, z_m, speed_m_s, course_rad, vz_m_s, class_code)):
             fields[row] = value  # broadcasts scalars
-        if not np.array_equal(fields[7], np.round(fields[7]), equal_nan=True):
+        integral = isinstance(class_code, np.ndarray) and class_code.dtype.kind in "iu"  # whole by type
+        if not integral and not np.array_equal(fields[7], np.round(fields[7]), equal_nan=True):
             raise EngineInputError(f"class codes must be whole numbers (Island 3 codes), got {fields[7]}")
         fields.flags.writeable = False
         ids.flags.writeable = False
         common = float(t_s) if np.ndim(t_s) == 0 else None  # type: ignore[arg-type]
         return cls(ids, fields, common)
+
+    @classmethod
+    def of_fields(
+        cls, track_id: NDArray[np.int64], fields: NDArray[np.float64], common_t_s: float | None
+    ) -> TrackBatch:
+        """From a ready (8, n) matrix whose class-code row came from integers (a simulated sensor's):
+        no check to make, nothing to copy. Both arrays are frozen here: the engine may keep views."""
+        if fields.shape != (len(FIELDS), track_id.shape[0]):
+            raise EngineInputError(f"fields must be ({len(FIELDS)}, {track_id.shape[0]}), got {fields.shape}")
+        fields.flags.writeable = False
+        track_id.flags.writeable = False
+        return cls(track_id, fields, common_t_s)
 
     @classmethod
     def empty(cls) -> TrackBatch:

@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-_EPS_V2 = 1e-12  # (m/s)^2 below which relative velocity counts as zero
+EPS_V2 = 1e-12  # (m/s)^2 below which relative velocity counts as zero
 
 
 class Cpa(NamedTuple):
@@ -36,9 +36,9 @@ def cpa(rel_pos: NDArray[np.float64], rel_vel: NDArray[np.float64], horizon_s: f
     """CPA for relative positions and velocities (intruder minus ownship), shape (n, 3), ENU metres."""
     v2 = np.einsum("ij,ij->i", rel_vel, rel_vel)
     pv = np.einsum("ij,ij->i", rel_pos, rel_vel)
-    moving = v2 > _EPS_V2
+    moving = v2 > EPS_V2
     t = np.where(moving, -pv / np.where(moving, v2, 1.0), 0.0)
-    t = np.clip(t, 0.0, horizon_s)
+    t = np.minimum(np.maximum(t, 0.0), horizon_s)  # np.clip, at a third of its call cost
     at = rel_pos + rel_vel * t[:, None]
     horizontal = np.hypot(at[:, 0], at[:, 1])
     vertical = np.abs(at[:, 2])
@@ -52,7 +52,7 @@ def cpa_scalar(
     px, py, pz = rel_pos
     vx, vy, vz = rel_vel
     v2 = vx * vx + vy * vy + vz * vz
-    t = 0.0 if v2 <= _EPS_V2 else -(px * vx + py * vy + pz * vz) / v2
+    t = 0.0 if v2 <= EPS_V2 else -(px * vx + py * vy + pz * vz) / v2
     t = min(max(t, 0.0), horizon_s)
     x, y, z = px + vx * t, py + vy * t, pz + vz * t
     h = math.hypot(x, y)

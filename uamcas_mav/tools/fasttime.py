@@ -32,7 +32,7 @@ from uamcas_mav.core.outputs import (
     TurnTo,
 )
 from uamcas_mav.core.phases import Phase
-from uamcas_mav.geo.cpa import cpa
+from uamcas_mav.geo.cpa import EPS_V2, Cpa, cpa
 from uamcas_mav.islands import Islands
 from uamcas_mav.scenario import Scenario
 
@@ -210,7 +210,9 @@ def fly(
     )  # fmt: skip
     max_gap = max(0, int((islands.intruders.tracking.max_track_age_s - 0.5) / dt_s))
     sense_at = 0  # the next step that senses
+    watch_at = 0  # the next step whose closest approach is worth computing (it cannot beat the best before)
     state = own.own_state()
+    pos, vel = state.position(), state.velocity()
 
     def window() -> int:
         """Steps from now (a multiple of the sensing period) that need no sweep and no engine step."""
@@ -218,38 +220,39 @@ def fly(
         if engine.phase is not Phase.CLEAR and engine.phase is not Phase.DIVERTING:
             return 0
         if not engine.tracks.size:
-            k = intruders.steps_out_of_reach(t, dt_s, state.position(), own_max_m_s, s.range_m) if sensor.idle else 0
+            k = intruders.steps_out_of_reach(t, dt_s, pos, own_max_m_s, s.range_m) if sensor.idle else 0
         elif quiet_ok and engine.quiet:
-            k = min(max_gap, intruders.steps_out_of_reach(t, dt_s, state.position(), own_max_m_s, near_m, s.range_m))
+            k = min(max_gap, intruders.steps_out_of_reach(t, dt_s, pos, own_max_m_s, near_m, s.range_m))
         else:
             return 0
         return k // sense_every * sense_every
 
     def fly_steady(k: int) -> None:
         """``k`` steps at once: the closest approach over them in closed form, then the states."""
-        nonlocal best, t, n, state
+        nonlocal best, t, n, state, pos, vel
         active = intruders.active(t)
         if active.any():
-            c = cpa(intruders.pos[active] - state.position(), intruders.vel[active] - state.velocity(), k * dt_s)
+            c = cpa(intruders.pos[active] - pos, intruders.vel[active] - vel, k * dt_s)
             j = int(np.argmin(c.distance_m))
             if c.distance_m[j] < best[0]:
                 best = (float(c.distance_m[j]), float(c.horizontal_m[j]), float(c.vertical_m[j]), t + float(c.t_s[j]))
-        intruders.step(t, k * dt_s, state.position(), state.velocity())
+        intruders.step(t, k * dt_s, pos, vel)
         own.coast(k, dt_s)
         t = own.s.t_s
         n += k
         state = own.own_state()
+        pos, vel = state.position(), state.velocity()
 
     while not own.landed and t - depart_s < max_flight_s:
         if coast and (engine is None or (engine.phase is Phase.CLEAR and not engine.tracks.size)) and sensor.idle:
             k = own.steady_steps(dt_s)
             if k >= _MIN_COAST_STEPS:
-                k = min(k, intruders.steps_out_of_reach(t, dt_s, state.position(), cruise_m_s, far_m))
+                k = min(k, intruders.steps_out_of_reach(t, dt_s, pos, cruise_m_s, far_m))
             if k >= _MIN_COAST_STEPS:
                 fly_steady(k)
                 continue
         if engine is not None and n >= sense_at and n % sense_every == 0:
-            batch = sensor.sweep(t, intruders, state.position())
+            batch = sensor.sweep(t, intruders, pos)
             manoeuvred = False
             if len(batch) or engine.tracks.size or engine.phase is not Phase.CLEAR:
                 # an idle engine (clear sky, no track, nothing seen) would decide nothing: not stepped
@@ -266,25 +269,28 @@ def fly(
                 if k >= _MIN_COAST_STEPS:
                     fly_steady(k)
                     continue
-        intruders.step(t, dt_s, state.position(), state.velocity())
+        intruders.step(t, dt_s, pos, vel)
         own.step(dt_s)
         t = own.s.t_s
         n += 1
         state = own.own_state()  # the next step's, too
-        active = intruders.active(t)
-        if active.any():
-            rel = intruders.pos[active] - state.position()
-            relv = intruders.vel[active] - state.velocity()
-            near = np.linalg.norm(rel, axis=1) - np.linalg.norm(relv, axis=1) * dt_s <= max(best[0], reach_m)
-            if not near.any():
-                continue
-            c = cpa(rel[near], -relv[near], dt_s)  # looking back over the step just flown
-            k = int(np.argmin(c.distance_m))
-            if c.distance_m[k] < best[0]:
-                best = (float(c.distance_m[k]), float(c.horizontal_m[k]), float(c.vertical_m[k]), t - float(c.t_s[k]))
+        pos, vel = state.position(), state.velocity()
+        if n < watch_at:
+            continue  # no intruder can be near enough to matter yet
+        rel = intruders.relative(t, pos, vel)
+        if rel is None:
+            continue
+        c = _looking_back(rel[0], rel[1], dt_s)
+        k = int(np.argmin(c.distance_m))
+        nearest = float(c.distance_m[k])
+        if nearest < best[0]:
+            best = (nearest, float(c.horizontal_m[k]), float(c.vertical_m[k]), t - float(c.t_s[k]))
+        if nearest <= reach_m:  # inside the warning envelope's reach: both flags are worth computing
             inside = (c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)
             collision |= bool(inside.any())
             warning |= bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
+        elif nearest > best[0]:  # receding from the best so far: nothing to compute until one could beat it
+            watch_at = n + intruders.steps_beyond(t, dt_s, pos, own_max_m_s, max(best[0], reach_m))
     if engine is not None:
         counters.update(engine.tracks.drops)
     flight_time = (own.touchdown_s - depart_s) if own.touchdown_s is not None else None
@@ -315,6 +321,18 @@ def fly(
         counters=counters,
         **cpa_fields,
     )
+
+
+def _looking_back(rel: np.ndarray, relv: np.ndarray, dt_s: float) -> Cpa:
+    """The closest approach of each intruder over the step just flown, back from now by up to ``dt_s``:
+    ``cpa(rel, -relv, dt_s)`` term for term (the same numbers), in fewer calls — it runs every step."""
+    v2 = np.einsum("ij,ij->i", relv, relv)
+    back = np.einsum("ij,ij->i", rel, relv) / np.maximum(v2, EPS_V2)
+    back = np.minimum(np.maximum(np.where(v2 > EPS_V2, back, 0.0), 0.0), dt_s)
+    at = rel - relv * back[:, None]
+    horizontal = np.hypot(at[:, 0], at[:, 1])
+    vertical = np.abs(at[:, 2])
+    return Cpa(back, np.hypot(horizontal, vertical), horizontal, vertical)
 
 
 def energy_kwh(islands: Islands, configuration: str, vertical_s: float, flight_s: float | None) -> float | None:
