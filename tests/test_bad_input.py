@@ -176,3 +176,10 @@ def test_unknown_scenario_key_is_a_clear_error(islands, tmp_path: Path) -> None:
 def test_fractional_class_code_is_the_adapters_bug() -> None:
     with pytest.raises(EngineInputError, match="whole numbers"):
         TrackBatch.of([1], 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.5)
+
+
+def test_a_ready_field_matrix_of_the_wrong_shape_is_refused() -> None:
+    with pytest.raises(EngineInputError, match=r"fields must be \(8, 2\)"):
+        TrackBatch.of_fields(np.array([1, 2]), np.zeros((8, 3)), 0.0)
+    b = TrackBatch.of_fields(np.array([1, 2]), np.zeros((8, 2)), 0.0)
+    assert not b.fields.flags.writeable and not b.track_id.flags.writeable  # the engine may keep views

@@ -88,3 +88,32 @@ def test_sensor_latency_dropouts_and_range(islands) -> None:
     assert n + sensor.dropped == pytest.approx(expected, abs=5)
     assert sensor.dropped / expected == pytest.approx(0.25, abs=0.05)
     assert math.isfinite(float(arrivals[-1][1].x_m.sum()))
+
+
+def test_sensor_reports_follow_a_changing_velocity(islands) -> None:
+    """The sensor keeps speed, course and climb between sweeps while no velocity changes: a pursuer's
+    turns, a bird's reaction and a late placement must still show in the very next report."""
+    from sim_vehicles.intruders import UNPREDICTABLE
+
+    specs = [
+        IntruderSpec(1, 1, UNPREDICTABLE, 0.0, (800.0, 0.0, 0.0), (0.0, 15.0, 0.0)),  # pursues at once
+        IntruderSpec(2, BIRD_CODE, PREDICTABLE, 0.0, (0.0, 300.0, 0.0), (-10.0, 0.0, 0.0)),  # reacts
+        IntruderSpec(3, 1, PREDICTABLE, math.inf, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),  # placed later
+    ]
+    s = IntruderSet(specs, islands.intruders, 1670.0, rng=np.random.default_rng(4))
+    sensor = DetectionSensor(SensorModel(), np.random.default_rng(0))
+    own = np.zeros(3)
+    for k in range(60):
+        t = k * 0.1
+        if k == 30:
+            s.place(2, t, np.array([-500.0, 0.0, 10.0]), np.array([3.0, 4.0, 1.0]))
+        b = sensor.sweep(t, s, own)
+        seen = s.active(t)
+        assert np.array_equal(b.track_id, s.track_id[seen])
+        vel = s.vel[seen]
+        assert np.allclose(b.speed_m_s, np.hypot(vel[:, 0], vel[:, 1]), rtol=0, atol=1e-12)
+        assert np.allclose(np.sin(b.course_rad) * b.speed_m_s, vel[:, 0], atol=1e-9)
+        assert np.allclose(b.fields[6], vel[:, 2], rtol=0, atol=0)
+        assert np.allclose(b.x_m, s.pos[seen, 0], rtol=0, atol=0)
+        s.step(t, 0.1, own, np.zeros(3))
+    assert s.pursuing[0] and s.vel_version > 0
