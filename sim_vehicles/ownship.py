@@ -50,6 +50,7 @@ class Ownship:
         """``ground_z_m`` / ``destination_z_m``: ground height of the start / the route's end in the frame."""
         self.config = config
         self.route = np.asarray(route_xy_m, float)
+        self._pts = [(float(x), float(y)) for x, y in self.route]  # the same points as floats: read every step
         self.cruise_alt_m = cruise_alt_m
         x, y = self.route[0]
         course = math.atan2(self.route[1, 0] - x, self.route[1, 1] - y) % (2 * math.pi)
@@ -58,6 +59,7 @@ class Ownship:
         self.wp = 1  # index of the route point being flown to
         self._lead_key: tuple[int, float] | None = None  # (wp, speed) of the fly-by distance kept
         self._lead_m = 0.0
+        self._rate_key, self._rate = math.nan, 0.0  # (speed, turn rate) kept
         self.target_alt_m = cruise_alt_m
         self.target_course_rad = course
         self.offset_m = 0.0
@@ -79,6 +81,7 @@ class Ownship:
         """A new route from the current position (the autopilot's mission)."""
         here = np.array([[self.s.x_m, self.s.y_m]])
         self.route = np.vstack([here, np.asarray(route_xy_m, float)])
+        self._pts = [(float(x), float(y)) for x, y in self.route]
         self.wp = 1
         self._lead_key = None  # another route: its own fly-by distances
         self.cruise_alt_m = cruise_alt_m
@@ -128,6 +131,17 @@ class Ownship:
         self.target_alt_m = self.cruise_alt_m
         self._skip_passed_waypoints()
 
+    def _first_ahead(self) -> int:
+        """``geo.polyline.first_ahead`` on the float points (it runs every step off the route)."""
+        pts, x, y = self._pts, self.s.x_m, self.s.y_m
+        k = max(1, self.wp)
+        while k < len(pts) - 1:
+            (ax, ay), (bx, by) = pts[k - 1], pts[k]
+            if (x - bx) * (bx - ax) + (y - by) * (by - ay) < 0.0:
+                return k
+            k += 1
+        return min(k, len(pts) - 1)
+
     def _skip_passed_waypoints(self) -> None:
         self.wp = first_ahead(self.route, self.wp, np.array([self.s.x_m, self.s.y_m]))
 
@@ -138,11 +152,7 @@ class Ownship:
     def own_state(self) -> OwnState:
         s = self.s
         # where a resume would rejoin: the first waypoint not yet abeam (as the daemon judges it)
-        b = (
-            self.route[first_ahead(self.route, self.wp, np.array([s.x_m, s.y_m]))]
-            if self.mode != "route"
-            else self.route[self.wp]
-        )
+        b = self._pts[self._first_ahead() if self.mode != "route" else self.wp]
         resume = math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
         return OwnState(
             s.t_s,
@@ -172,8 +182,8 @@ class Ownship:
         speed, course = self._guidance()
         if s.speed_m_s != speed or abs((course - s.course_rad + math.pi) % (2 * math.pi) - math.pi) > 1e-9:
             return 0
-        b = self.route[self.wp]
-        if self.wp < len(self.route) - 1:
+        b = self._pts[self.wp]
+        if self.wp < len(self._pts) - 1:
             end_m = max(self._turn_lead_m(), 30.0)  # the fly-by turn
         else:  # the final leg: until the approach profile of _approach starts to brake
             end_m = speed * speed / (2.0 * 0.9 * c.decel_m_s2) + _ARRIVE_M / 2
@@ -209,7 +219,9 @@ class Ownship:
         dv = _clip(target_speed - s.speed_m_s, -c.decel_m_s2 * dt_s, c.accel_m_s2 * dt_s)
         s.speed_m_s = max(0.0, s.speed_m_s + dv)
         if s.speed_m_s > 0.1:
-            rate = c.turn_rate_rad_s(s.speed_m_s) * dt_s
+            if self._rate_key != s.speed_m_s:  # the same speed, the same turn rate (cruise, a held turn)
+                self._rate_key, self._rate = s.speed_m_s, c.turn_rate_rad_s(s.speed_m_s)
+            rate = self._rate * dt_s
             turn = (target_course - s.course_rad + math.pi) % (2 * math.pi) - math.pi
             s.course_rad = (s.course_rad + _clip(turn, -rate, rate)) % (2 * math.pi)
         # Vertical: approach the target altitude at the climb / descent limits.
@@ -238,7 +250,7 @@ class Ownship:
         if self.mode == "goto":
             assert self.goto_xy is not None
             return self._approach(*self.goto_xy)
-        a, b = self.route[self.wp - 1], self.route[self.wp]
+        a, b = self._pts[self.wp - 1], self._pts[self.wp]
         if self.mode == "offset":
             a, b = self.offset_leg
             leg = math.atan2(b[0] - a[0], b[1] - a[1])
@@ -248,9 +260,9 @@ class Ownship:
             xt = float(np.dot(np.array([s.x_m, s.y_m]) - a, right))
             correction = _clip((self.offset_m - xt) / 500.0, -1.0, 1.0) * math.radians(30.0)
             return cruise, (leg + correction) % (2 * math.pi)
-        final = self.wp == len(self.route) - 1
+        final = self.wp == len(self._pts) - 1
         if final:
-            return self._approach(float(b[0]), float(b[1]))
+            return self._approach(b[0], b[1])
         return cruise, math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
 
     def _approach(self, x: float, y: float) -> tuple[float, float]:
@@ -269,9 +281,9 @@ class Ownship:
             self.mode = self.after_takeoff
             self.target_alt_m = self.cruise_alt_m
         elif self.mode in ("route", "offset"):
-            b = self.route[self.wp]
+            b = self._pts[self.wp]
             d = math.hypot(b[0] - s.x_m, b[1] - s.y_m)
-            final = self.wp == len(self.route) - 1
+            final = self.wp == len(self._pts) - 1
             if final and d < _ARRIVE_M and s.speed_m_s < _ARRIVE_SPEED_M_S:
                 if math.isnan(self.destination_z_m):  # a mission without a landing: hold at its end
                     s.speed_m_s = 0.0
@@ -307,7 +319,7 @@ class Ownship:
         return self._lead_m
 
     def _turn_lead_now(self) -> float:
-        a, b, c = self.route[self.wp - 1], self.route[self.wp], self.route[self.wp + 1]
+        a, b, c = self._pts[self.wp - 1], self._pts[self.wp], self._pts[self.wp + 1]
         turn = abs(
             (math.atan2(c[0] - b[0], c[1] - b[1]) - math.atan2(b[0] - a[0], b[1] - a[1]) + math.pi) % (2 * math.pi)
             - math.pi

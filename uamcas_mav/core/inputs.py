@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -16,8 +17,10 @@ from numpy.typing import ArrayLike, NDArray
 from uamcas_mav.errors import EngineInputError
 
 
-@dataclass(frozen=True)
-class OwnState:
+class OwnState(NamedTuple):
+    """The ownship's state at ``t_s``. A NamedTuple, not a frozen dataclass: one is built every step,
+    and a frozen dataclass's ``__init__`` costs a microsecond of ``object.__setattr__`` more."""
+
     t_s: float
     x_m: float
     y_m: float

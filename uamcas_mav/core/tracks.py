@@ -148,7 +148,11 @@ class TrackTable:
     @staticmethod
     def _kinematics(f: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         pos = f[1:4]  # a read-only view of the batch: the table never writes into it (see _merge)
-        return pos, np.array([f[4] * np.sin(f[5]), f[4] * np.cos(f[5]), f[6]])  # east, north, up
+        vel = np.empty((3, f.shape[1]))  # east, north, up; filled in place (np.array of rows costs more)
+        np.multiply(f[4], np.sin(f[5]), out=vel[0])
+        np.multiply(f[4], np.cos(f[5]), out=vel[1])
+        vel[2] = f[6]
+        return pos, vel
 
     def _vote(self, rows: NDArray[np.int64], cols: NDArray[np.int64], now_s: float, first_seen: NDArray) -> None:
         """Class votes count only inside the DETECT window: the class is decided there (SPEC 3.2)."""

@@ -281,7 +281,7 @@ def fly(
         if rel is None:
             continue
         c = _looking_back(rel[0], rel[1], dt_s)
-        k = int(np.argmin(c.distance_m))
+        k = int(c.distance_m.argmin())
         nearest = float(c.distance_m[k])
         if nearest < best[0]:
             best = (nearest, float(c.horizontal_m[k]), float(c.vertical_m[k]), t - float(c.t_s[k]))
