@@ -94,7 +94,7 @@ class IntruderSet:
         self._top_speed = np.zeros(n)  # the fastest each can close in without pursuing (per vel_version)
         self._top_speed_key = -1
         self._chasers_left = int(((self.behaviour == UNPREDICTABLE) | (self.behaviour == ERRATIC)).sum())
-        self._all_in_s = float(self.appear_s.max()) if n else -np.inf  # every intruder has appeared from then
+        self.all_in_s = float(self.appear_s.max()) if n else -np.inf  # every intruder has appeared from then
         # The fastest each can ever fly, whatever it does (a pursuit, a stoop, a bird's reaction): what
         # bounds how soon it can come near. A CSV path's speeds are its own: unbounded here.
         v0 = np.linalg.norm(self.vel, axis=1)
@@ -107,7 +107,7 @@ class IntruderSet:
     def place(self, i: int, t_s: float, pos: NDArray[np.float64], vel: NDArray[np.float64]) -> None:
         """Intruder ``i`` appears now, here, at this velocity (an encounter placed as the flight goes)."""
         self.appear_s[i], self.pos[i], self.vel[i] = t_s, pos, vel
-        self._all_in_s = float(self.appear_s.max())
+        self.all_in_s = float(self.appear_s.max())
         self.speed_bound[i] = max(self.speed_bound[i], float(np.linalg.norm(vel)))
         self.vel_version += 1
 
@@ -118,7 +118,7 @@ class IntruderSet:
         self, t_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
         """Positions and velocities of the intruders in the sky relative to the ownship; None if none is."""
-        if t_s >= self._all_in_s:
+        if t_s >= self.all_in_s:
             return (self.pos - own_pos, self.vel - own_vel) if self.track_id.shape[0] else None
         active = self.active(t_s)
         return (self.pos[active] - own_pos, self.vel[active] - own_vel) if active.any() else None
@@ -138,7 +138,7 @@ class IntruderSet:
             self._top_speed = np.maximum(np.linalg.norm(self.vel, axis=1), self.max_speed)
             self._top_speed_key = self.vel_version
         steps = np.inf
-        if t_s >= self._all_in_s:  # the common case: every intruder in the sky, no masks
+        if t_s >= self.all_in_s:  # the common case: every intruder in the sky, no masks
             pos, top = self.pos, self._top_speed
         else:
             active = self.active(t_s)
@@ -171,7 +171,7 @@ class IntruderSet:
         """Advance from ``t_s`` to ``t_s + dt_s``; an intruder appearing inside the step moves only from then."""
         if self.track_id.shape[0] == 0:
             return
-        if t_s >= self._all_in_s and not (self._chasers_left or self._birds_left or self.trajectories):
+        if t_s >= self.all_in_s and not (self._chasers_left or self._birds_left or self.trajectories):
             self.pos += self.vel * dt_s  # every one in the sky, on a straight line: what the general path gives
             return
         self.vel_version += 1  # velocities may change below (pursuit, reactions, a CSV path)

@@ -149,6 +149,14 @@ class Ownship:
     def landed(self) -> bool:
         return self.touchdown_s is not None
 
+    def position_velocity(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Position and velocity (east, north, up) as ``own_state()`` gives them, without building it."""
+        s = self.s
+        return (
+            np.array([s.x_m, s.y_m, s.z_m]),
+            np.array([s.speed_m_s * math.sin(s.course_rad), s.speed_m_s * math.cos(s.course_rad), s.vz_m_s]),
+        )
+
     def own_state(self) -> OwnState:
         s = self.s
         # where a resume would rejoin: the first waypoint not yet abeam (as the daemon judges it)

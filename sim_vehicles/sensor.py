@@ -59,11 +59,13 @@ class DetectionSensor:
         m = self.model
         if intruders.track_id.shape[0] == 0 and not self._pending:
             return _EMPTY
-        active = intruders.active(t_s)
-        if not active.any() and not self._pending:
-            return _EMPTY  # nothing in the sky yet: no draws, no batch
         rel = intruders.pos - own_pos
-        seen = active & (np.einsum("ij,ij->i", rel, rel) <= m.range_m * m.range_m)
+        seen = np.einsum("ij,ij->i", rel, rel) <= m.range_m * m.range_m
+        if t_s < intruders.all_in_s:  # not every intruder in the sky yet
+            active = intruders.active(t_s)
+            if not active.any() and not self._pending:
+                return _EMPTY  # nothing in the sky yet: no draws, no batch
+            seen &= active
         idx = np.flatnonzero(seen)
         if idx.size == 0 and not self._pending:
             return _EMPTY

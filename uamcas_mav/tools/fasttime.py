@@ -211,8 +211,7 @@ def fly(
     max_gap = max(0, int((islands.intruders.tracking.max_track_age_s - 0.5) / dt_s))
     sense_at = 0  # the next step that senses
     watch_at = 0  # the next step whose closest approach is worth computing (it cannot beat the best before)
-    state = own.own_state()
-    pos, vel = state.position(), state.velocity()
+    pos, vel = own.position_velocity()  # the own state the engine is given is built only when it is stepped
 
     def window() -> int:
         """Steps from now (a multiple of the sensing period) that need no sweep and no engine step."""
@@ -229,7 +228,7 @@ def fly(
 
     def fly_steady(k: int) -> None:
         """``k`` steps at once: the closest approach over them in closed form, then the states."""
-        nonlocal best, t, n, state, pos, vel
+        nonlocal best, t, n, pos, vel
         active = intruders.active(t)
         if active.any():
             c = cpa(intruders.pos[active] - pos, intruders.vel[active] - vel, k * dt_s)
@@ -240,8 +239,7 @@ def fly(
         own.coast(k, dt_s)
         t = own.s.t_s
         n += k
-        state = own.own_state()
-        pos, vel = state.position(), state.velocity()
+        pos, vel = own.position_velocity()
 
     while not own.landed and t - depart_s < max_flight_s:
         if coast and (engine is None or (engine.phase is Phase.CLEAR and not engine.tracks.size)) and sensor.idle:
@@ -256,7 +254,7 @@ def fly(
             manoeuvred = False
             if len(batch) or engine.tracks.size or engine.phase is not Phase.CLEAR:
                 # an idle engine (clear sky, no track, nothing seen) would decide nothing: not stepped
-                result = engine.step(t, state, batch)
+                result = engine.step(t, own.own_state(), batch)
                 _record(events, result, own, islands)
                 manoeuvred = bool(result.manoeuvres)
                 for m in result.manoeuvres:
@@ -273,8 +271,7 @@ def fly(
         own.step(dt_s)
         t = own.s.t_s
         n += 1
-        state = own.own_state()  # the next step's, too
-        pos, vel = state.position(), state.velocity()
+        pos, vel = own.position_velocity()  # the next step's, too
         if n < watch_at:
             continue  # no intruder can be near enough to matter yet
         rel = intruders.relative(t, pos, vel)
