@@ -116,12 +116,15 @@ class IntruderSet:
 
     def relative(
         self, t_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-        """Positions and velocities of the intruders in the sky relative to the ownship; None if none is."""
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+        """Positions and velocities of the intruders in the sky relative to the ownship, with their
+        ``speed_bound``; None if none is in the sky."""
         if t_s >= self.all_in_s:
-            return (self.pos - own_pos, self.vel - own_vel) if self.track_id.shape[0] else None
+            return (self.pos - own_pos, self.vel - own_vel, self.speed_bound) if self.track_id.shape[0] else None
         active = self.active(t_s)
-        return (self.pos[active] - own_pos, self.vel[active] - own_vel) if active.any() else None
+        if not active.any():
+            return None
+        return self.pos[active] - own_pos, self.vel[active] - own_vel, self.speed_bound[active]
 
     def steps_out_of_reach(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_speed_m_s: float,
                            reach_m: float, range_m: float | None = None) -> int:  # fmt: skip

@@ -210,6 +210,7 @@ def fly(
     )  # fmt: skip
     max_gap = max(0, int((islands.intruders.tracking.max_track_age_s - 0.5) / dt_s))
     sense_at = 0  # the next step that senses
+    retry_at, backoff = 0, 1  # when to look for a sensing window again, after none was found
     watch_at = 0  # the next step whose closest approach is worth computing (it cannot beat the best before)
     pos, vel = own.position_velocity()  # the own state the engine is given is built only when it is stepped
 
@@ -260,7 +261,12 @@ def fly(
                 for m in result.manoeuvres:
                     if isinstance(m, DivertTo):
                         destination = m.vertiport
-            w = window() if coast and not manoeuvred else 0
+            w = 0
+            if coast and not manoeuvred and n >= retry_at and engine.phase in (Phase.CLEAR, Phase.DIVERTING):
+                w = window()
+                # none: look again after 2, 4 .. 16 sweeps (a window not taken only steps more, never less)
+                backoff = 1 if w else min(2 * backoff, 16)
+                retry_at = n + (0 if w else backoff * sense_every)
             sense_at = n + w
             if w and engine.tracks.size:  # quiet: the steady part of the window at once
                 k = min(own.steady_steps(dt_s), w)
@@ -277,7 +283,25 @@ def fly(
         rel = intruders.relative(t, pos, vel)
         if rel is None:
             continue
-        c = _looking_back(rel[0], rel[1], dt_s)
+        r, rv, vmax = rel
+        bound = max(best[0], reach_m)
+        if math.isfinite(bound):  # only those that could have come nearer than it over the step
+            d2 = np.einsum("ij,ij->i", r, r)
+            lim = bound + (own_max_m_s + vmax) * dt_s
+            near = np.flatnonzero(d2 <= lim * lim)
+            if near.size == 0:  # none: nothing to compute until one could beat the best
+                watch_at = n + intruders.steps_beyond(t, dt_s, pos, own_max_m_s, bound)
+                continue
+            if near.size < r.shape[0]:
+                r, rv = r[near], rv[near]
+        if r.shape[0] == 1:  # the usual case near an encounter: one intruder, in plain floats
+            back, nearest, h, v = _looking_back_one(*r[0].tolist(), *rv[0].tolist(), dt_s)
+            if nearest < best[0]:
+                best = (nearest, h, v, t - back)
+            collision |= h <= env.collision_m and v <= env.collision_half_height_m
+            warning |= h <= env.warning_m and v <= env.warning_half_height_m
+            continue
+        c = _looking_back(r, rv, dt_s)
         k = int(c.distance_m.argmin())
         nearest = float(c.distance_m[k])
         if nearest < best[0]:
@@ -286,8 +310,6 @@ def fly(
             inside = (c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)
             collision |= bool(inside.any())
             warning |= bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
-        elif nearest > best[0]:  # receding from the best so far: nothing to compute until one could beat it
-            watch_at = n + intruders.steps_beyond(t, dt_s, pos, own_max_m_s, max(best[0], reach_m))
     if engine is not None:
         counters.update(engine.tracks.drops)
     flight_time = (own.touchdown_s - depart_s) if own.touchdown_s is not None else None
@@ -330,6 +352,17 @@ def _looking_back(rel: np.ndarray, relv: np.ndarray, dt_s: float) -> Cpa:
     horizontal = np.hypot(at[:, 0], at[:, 1])
     vertical = np.abs(at[:, 2])
     return Cpa(back, np.hypot(horizontal, vertical), horizontal, vertical)
+
+
+def _looking_back_one(
+    rx: float, ry: float, rz: float, vx: float, vy: float, vz: float, dt_s: float
+) -> tuple[float, float, float, float]:
+    """``_looking_back`` for one intruder, in floats: (time back, distance, horizontal, vertical)."""
+    v2 = vx * vx + vy * vy + vz * vz
+    back = min(max((rx * vx + ry * vy + rz * vz) / v2, 0.0), dt_s) if v2 > EPS_V2 else 0.0
+    x, y, z = rx - vx * back, ry - vy * back, rz - vz * back
+    h = math.hypot(x, y)
+    return back, math.hypot(h, abs(z)), h, abs(z)
 
 
 def energy_kwh(islands: Islands, configuration: str, vertical_s: float, flight_s: float | None) -> float | None:
