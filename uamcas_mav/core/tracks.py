@@ -109,6 +109,9 @@ class TrackTable:
             rows = np.flatnonzero(ok)
             if rows.size == 0:
                 return
+        if rows.shape[0] == n and (n == 1 or bool((ids[1:] > ids[:-1]).all())):
+            self._merge(batch, rows, now_s)  # all valid, ids strictly increasing: no duplicate to resolve
+            return
         self._merge(batch, self._newest_per_id(ids, fields[0], rows), now_s)
 
     def _columns(self, codes: NDArray[np.float64]) -> NDArray[np.int64]:
