@@ -32,12 +32,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim_vehicles.trajectory import Trajectory
+from uamcas_mav.islands.configurations import G_M_S2
 from uamcas_mav.islands.intruders import Intruders
 
 PREDICTABLE, UNPREDICTABLE, TRAJECTORY, ERRATIC = 0, 1, 2, 3
 BEHAVIOURS = {"predictable": PREDICTABLE, "unpredictable": UNPREDICTABLE, "erratic": ERRATIC}
 BIRD_CODE = 2
-G_M_S2 = 9.81
 STOOP_ABOVE_M = 10.0  # an erratic bird stoops on a target at least this far below it
 
 
