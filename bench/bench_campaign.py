@@ -13,8 +13,6 @@ from __future__ import annotations
 import argparse
 import cProfile
 import dataclasses
-import os
-import platform
 import pstats
 import statistics
 import subprocess
@@ -26,6 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.common import machine  # noqa: E402
 from uamcas_mav.islands import load_islands  # noqa: E402
 from uamcas_mav.scenario import Encounter, IntruderEntry, load_scenario  # noqa: E402
 from uamcas_mav.tools.fasttime import fly  # noqa: E402
@@ -38,13 +37,6 @@ PARTS = {  # where a flight's time goes: function name -> part
     "step (intruders.py)": "intruders",
     "reference_track": "reference flights",
 }
-
-
-def machine() -> str:
-    import numpy
-
-    return (f"{platform.node()}: {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
-            f"Python {platform.python_version()}, numpy {numpy.__version__}")  # fmt: skip
 
 
 def with_intruders(scenario, n: int):

@@ -40,6 +40,7 @@ from tqdm import tqdm
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.common import Deadline, machine  # noqa: E402
 from uamcas_mav.islands import load_islands  # noqa: E402
 from uamcas_mav.mavlink.codec import Codec  # noqa: E402
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop  # noqa: E402
@@ -63,6 +64,7 @@ class FakeAutopilot:
         self.lat, self.lon, alt0 = origin
         self.alt_mm = round((alt0 + CRUISE_ALT_M) * 1000)
         self.t_ms = 0
+        self.mode = 3  # ArduCopter AUTO; DO_SET_MODE changes it, HEARTBEAT reports it
         self.commands: list[tuple[float, object]] = []  # (perf_counter at receipt, message)
         self._stop = False
         self._rx = threading.Thread(target=self._receive, daemon=True)
@@ -79,6 +81,8 @@ class FakeAutopilot:
             now = time.perf_counter()
             for m in codec.decode(data):
                 if m.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
+                    if m.command == M.MAV_CMD_DO_SET_MODE:
+                        self.mode = int(m.param2)
                     self.commands.append((now, m))
 
     def send(self, data: bytes) -> None:
@@ -87,13 +91,16 @@ class FakeAutopilot:
 
     def heartbeat(self) -> None:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_SAFETY_ARMED
-        self.send(self.ap.encode(self.ap.mav.heartbeat_encode(M.MAV_TYPE_DODECAROTOR, 3, base, 3, M.MAV_STATE_ACTIVE)))
+        hb = self.ap.mav.heartbeat_encode(M.MAV_TYPE_DODECAROTOR, 3, base, self.mode, M.MAV_STATE_ACTIVE)
+        self.send(self.ap.encode(hb))
         self.send(self.ap.encode(self.ap.mav.extended_sys_state_encode(0, M.MAV_LANDED_STATE_IN_AIR)))
 
     def position(self) -> None:
-        """Cruising north at 30 m/s (the position is held: only the clock and the velocity matter)."""
+        """Cruising north at 30 m/s in AUTO, stopped in GUIDED (a hover: the daemon judges a hover clear
+        only once the vehicle has stopped). The position is held: only the clock and velocity matter."""
+        vn = 0 if self.mode == 4 else 3000
         msg = self.ap.mav.global_position_int_encode(
-            self.t_ms, round(self.lat * 1e7), round(self.lon * 1e7), self.alt_mm, 304800, 3000, 0, 0, 0
+            self.t_ms, round(self.lat * 1e7), round(self.lon * 1e7), self.alt_mm, 304800, vn, 0, 0, 0
         )
         self.send(self.ap.encode(msg))
 
@@ -155,8 +162,10 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
     next_tick = time.perf_counter()
     bar = tqdm(total=trials, desc=f"latency, {n_tracks} tracks", unit="trial")
     seen = 0
+    deadline = Deadline(30.0 * trials + 60.0, f"{trials} latency trials with {n_tracks} tracks")
     try:
         while len(latencies) < trials:
+            deadline.check()
             now = time.perf_counter()
             if now < next_tick:
                 time.sleep(min(0.002, next_tick - now))
@@ -196,6 +205,9 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
             elif phase == "clear":  # the track is gone; wait for the resume and the quiet sky
                 if any(m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 3 for _, m in new):
                     state.update(phase="cool", since=time.perf_counter())
+                elif age > 15.0:
+                    raise RuntimeError(f"no resume (DO_SET_MODE AUTO) within 15 s of the track leaving; "
+                                       f"see {work}/daemon-{n_tracks}.log")  # fmt: skip
             elif phase == "cool" and age > 4.5:  # past recovery (0.5 s) and the old track's expiry (3 s)
                 trial_id += 1
                 state.update(phase="settle", since=time.perf_counter())
@@ -269,6 +281,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trials", type=int, default=20)
     a = p.parse_args()
+    print(machine())
     work = Path(tempfile.mkdtemp(prefix="uamcas-bench-daemon-"))
     rows = [run(10, a.trials, work, ingest=False), run(1000, a.trials, work, ingest=True)]
     for r in rows:

@@ -24,6 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.common import Deadline, machine  # noqa: E402
 from sim_vehicles.intruders import PREDICTABLE, IntruderSet, IntruderSpec  # noqa: E402
 from sim_vehicles.lockstep import MissionStarter  # noqa: E402
 from sim_vehicles.placement import build_ownship  # noqa: E402
@@ -43,10 +44,15 @@ def intruders(n: int, rng: np.random.Generator) -> list[IntruderSpec]:
     return [IntruderSpec(i + 1, 1, PREDICTABLE, 0.0, tuple(pos[i]), tuple(vel[i])) for i in range(n)]
 
 
+def world_of(islands, n: int) -> IntruderSet:
+    caution_m = islands.configurations["multicopter"].envelope.caution_m
+    return IntruderSet(intruders(n, np.random.default_rng(0)), islands.intruders, caution_m)
+
+
 def physics(islands, n: int, steps: int = 4000, dt: float = 0.05) -> float:
     own = build_ownship(islands, "route1", "multicopter")
     own.depart(0.0)
-    world = IntruderSet(intruders(n, np.random.default_rng(0)))
+    world = world_of(islands, n)
     t0 = time.perf_counter()
     for k in range(steps):
         s = own.own_state()
@@ -58,14 +64,14 @@ def physics(islands, n: int, steps: int = 4000, dt: float = 0.05) -> float:
 def full_step(islands, n: int, steps: int = 400) -> float:
     scenario = load_scenario(ROOT / "scenarios/reference/route1.toml", islands)
     sitl = Sitl(islands, scenario, "multicopter", links={})
-    sitl.intruders = IntruderSet(intruders(n, np.random.default_rng(0)))
+    sitl.intruders = world_of(islands, n)
     t0 = time.perf_counter()
     for _ in range(steps):
         sitl.step()
     return (n + 1) * steps / (time.perf_counter() - t0)
 
 
-async def lockstep(islands, duration_s: float = 1400.0) -> tuple[float, float, int]:
+async def lockstep(islands, duration_s: float = 1400.0, timeout_s: float = 240.0) -> tuple[float, float, int]:
     port = free_udp_port()
     bench = MissionStarter(islands, "route1", f"udpin:127.0.0.1:{port}", start_at_s=0.05)
     async with bench.companion:
@@ -92,15 +98,23 @@ async def lockstep(islands, duration_s: float = 1400.0) -> tuple[float, float, i
             stderr=subprocess.DEVNULL,
         )
         t0 = None
+        deadline = Deadline(timeout_s, f"the lockstep SITL to fly {duration_s:.0f} sim s")
         while proc.poll() is None:
             if t0 is None and bench.companion.steps > 0:
                 t0 = time.perf_counter()
+            if deadline.expired:
+                proc.kill()
+                proc.wait()
+                deadline.check()
             await asyncio.sleep(0.01)
         wall = time.perf_counter() - (t0 or time.perf_counter())
+        if proc.returncode != 0 or not bench.companion.steps:
+            raise RuntimeError(f"the lockstep SITL exited {proc.returncode} after {bench.companion.steps} steps")
     return duration_s, wall, bench.companion.steps
 
 
 def main() -> None:
+    print(machine())
     islands = load_islands()
     print("physics throughput, vehicle-steps per second (ownship + N intruders)")
     print(f"{'N':>6} {'physics only':>14} {'full SITL step':>16}")
