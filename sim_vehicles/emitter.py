@@ -7,13 +7,15 @@ id), which survives any GCS or router unchanged. Altitude is geometric (WGS84) A
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.inputs import TrackBatch
 from uamcas_mav.geo.frame import Frame
+from uamcas_mav.mavlink.batch import FrameBatch
 
 PREFIX = {0: "UNK", 1: "DRN", 2: "BRD"}
 FLAGS = (
@@ -30,28 +32,50 @@ def callsign(class_code: int, track_id: int) -> str:
     return f"{PREFIX.get(class_code, 'UNK')}{track_id % 100000:05d}"
 
 
-def adsb_messages(batch: TrackBatch, frame: Frame, mav: Any) -> list[Any]:
-    if len(batch) == 0:
-        return []
+#: ADSB_VEHICLE frames built a batch at a time (``uamcas_mav.mavlink.batch``)
+ADSB_BATCH = FrameBatch(mavlink.MAVLink_adsb_vehicle_message)
+_DIGITS = 10 ** np.arange(4, -1, -1)
+_PREFIX_BYTES = np.array([list(PREFIX.get(c, "UNK").encode()) for c in range(max(PREFIX) + 1)], np.uint8)
+
+
+def adsb_payloads(batch: TrackBatch, frame: Frame) -> NDArray[np.void]:
+    """The ADSB_VEHICLE payload of every track update, in wire layout (the one place the fields are
+    mapped: MAVLink units, rounded half to even as Python's ``round``, clipped to their ranges)."""
+    n = len(batch)
+    p = ADSB_BATCH.empty(n)
+    if n == 0:
+        return p
     lat, lon, alt = frame.to_geodetic(batch.x_m, batch.y_m, batch.z_m)
-    out = []
-    for k in range(len(batch)):
-        code = int(batch.class_code[k])
-        out.append(
-            mav.adsb_vehicle_encode(
-                int(batch.track_id[k]) & 0xFFFFFF,
-                round(float(lat[k]) * 1e7),
-                round(float(lon[k]) * 1e7),
-                mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-                round(float(alt[k]) * 1000),
-                round(math.degrees(float(batch.course_rad[k])) * 100) % 36000,
-                min(round(float(batch.speed_m_s[k]) * 100), 65535),
-                max(-32768, min(32767, round(float(batch.vz_m_s[k]) * 100))),
-                callsign(code, int(batch.track_id[k])).encode(),
-                mavlink.ADSB_EMITTER_TYPE_UAV if code == 1 else mavlink.ADSB_EMITTER_TYPE_NO_INFO,
-                0,
-                FLAGS,
-                0,
-            )
+    ids = batch.track_id
+    code = batch.class_code.astype(np.int64)
+    p["ICAO_address"] = ids & 0xFFFFFF
+    p["lat"] = np.rint(np.asarray(lat) * 1e7)
+    p["lon"] = np.rint(np.asarray(lon) * 1e7)
+    p["altitude_type"] = mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC
+    p["altitude"] = np.rint(np.asarray(alt) * 1000)
+    p["heading"] = np.rint(np.degrees(batch.course_rad) * 100).astype(np.int64) % 36000
+    p["hor_velocity"] = np.minimum(np.rint(batch.speed_m_s * 100), 65535)
+    p["ver_velocity"] = np.clip(np.rint(batch.vz_m_s * 100), -32768, 32767)
+    sign = p["callsign"]
+    sign[:, :3] = _PREFIX_BYTES[np.where((code >= 0) & (code < len(_PREFIX_BYTES)), code, 0)]
+    sign[:, 3:8] = (ids[:, None] % 100000) // _DIGITS % 10 + ord("0")
+    p["emitter_type"] = np.where(code == 1, mavlink.ADSB_EMITTER_TYPE_UAV, mavlink.ADSB_EMITTER_TYPE_NO_INFO)
+    p["flags"] = FLAGS
+    return p
+
+
+def adsb_frames(batch: TrackBatch, frame: Frame, mav: Any) -> tuple[bytes, NDArray[np.int64]]:
+    """Every update's ADSB_VEHICLE frame from the sender ``mav``, concatenated, with each frame's end."""
+    return ADSB_BATCH.encode(adsb_payloads(batch, frame), mav)
+
+
+def adsb_messages(batch: TrackBatch, frame: Frame, mav: Any) -> list[Any]:
+    """The same reports as pymavlink messages (a caller that sends them one by one, or signs them)."""
+    return [
+        mav.adsb_vehicle_encode(
+            int(r["ICAO_address"]), int(r["lat"]), int(r["lon"]), int(r["altitude_type"]), int(r["altitude"]),
+            int(r["heading"]), int(r["hor_velocity"]), int(r["ver_velocity"]), bytes(r["callsign"]).rstrip(b"\0"),
+            int(r["emitter_type"]), int(r["tslc"]), int(r["flags"]), int(r["squawk"]),
         )
-    return out
+        for r in adsb_payloads(batch, frame)
+    ]

@@ -35,11 +35,12 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicles.autopilot import Autopilot
-from sim_vehicles.emitter import adsb_messages
+from sim_vehicles.emitter import adsb_frames
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.placement import intruder_specs
 from sim_vehicles.sensor import DetectionSensor
 from uamcas_mav.islands import Islands
+from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.udp import UdpLink
@@ -55,7 +56,7 @@ _log = logging.getLogger("sitl")
 class TruthSample:
     t_s: float
     own: tuple[float, float, float]
-    intruders: tuple[tuple[float, float, float], ...]
+    intruders: np.ndarray  # (n, 3) positions
     landed: bool = True
 
 
@@ -173,10 +174,8 @@ class Sitl:
         """Ground truth, one JSON line per sensor step (the metrics use this, never the tracks)."""
         with path.open("w") as fh:
             for s in self.truth:
-                fh.write(
-                    json.dumps({"t_s": round(s.t_s, 6), "own": s.own, "intruders": s.intruders, "landed": s.landed})
-                    + "\n"
-                )
+                line = {"t_s": round(s.t_s, 6), "own": s.own, "intruders": s.intruders.tolist(), "landed": s.landed}
+                fh.write(json.dumps(line) + "\n")
 
     def step(self) -> None:
         """One physics step and everything due in it."""
@@ -188,10 +187,15 @@ class Sitl:
         self.intruders.step(t - self.dt_s, self.dt_s, own.position(), own.velocity())
         if self.tick % self._sense_every == 0:
             batch = self.sensor.sweep(t, self.intruders, own.position())
-            reports = adsb_messages(batch, self.islands.geography.frame, self.sensor_codec.mav)
             adsb = mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE
             to = [n for n in self.links if n not in self._stock or ap.wants(n, adsb)]
-            self._send_to(reports, self.sensor_codec, to)
+            if len(batch):
+                # one batch of frames, packed into as few datagrams as an MTU allows, for every link
+                blob, ends = adsb_frames(batch, self.islands.geography.frame, self.sensor_codec.mav)
+                packed = list(datagrams(blob, ends))
+                for name in to:
+                    for data in packed:
+                        self.links[name].send_bytes(data)
             self._record_truth()
         if self.tick % round(1.0 / self.dt_s) == 0:
             hb = self.sensor_codec.mav.heartbeat_encode(
@@ -231,7 +235,7 @@ class Sitl:
             TruthSample(
                 self.now_s,
                 (own.x_m, own.y_m, own.z_m),
-                tuple(tuple(float(v) for v in p) for p in self.intruders.pos),
+                self.intruders.pos.copy(),  # a copy, not 1,000 tuples a sweep: turned into lists when written
                 self.autopilot.landed,
             )
         )
