@@ -9,9 +9,38 @@ from __future__ import annotations
 
 from collections import Counter
 
+from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 MAVLinkMessage = mavlink.MAVLink_message
+
+#: decoded straight from the datagram (``_fast``): the messages a companion receives by the thousand
+FAST_IDS = (
+    mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC,
+)
+
+
+class _FastType:
+    """What decoding one message type needs, looked up once: its class, CRC_EXTRA, payload unpacker,
+    the order from wire to constructor arguments, which of those are strings."""
+
+    __slots__ = ("cls", "crc_extra", "order", "size", "strings", "unpack")
+
+    def __init__(self, cls: type[MAVLinkMessage]) -> None:
+        wire = cls.unpacker.unpack(bytes(cls.unpacker.size))
+        assert len(wire) == len(cls.ordered_fieldnames), cls.msgname  # no numeric array: one value a field
+        self.cls = cls
+        self.crc_extra = bytes([cls.crc_extra])
+        self.unpack = cls.unpacker.unpack
+        self.size = cls.unpacker.size
+        self.order = tuple(cls.orders)
+        self.strings = tuple(i for i, j in enumerate(self.order) if isinstance(wire[j], bytes))
+
+
+_FAST = {i: _FastType(mavlink.mavlink_map[i]) for i in FAST_IDS}
 
 
 class Codec:
@@ -22,6 +51,7 @@ class Codec:
         self._stream = mavlink.MAVLink(None)
         self._stream.robust_parsing = True
         self.errors: Counter[str] = Counter()
+        self.fast = True  # the fast path for the hot messages (False: pymavlink for everything)
 
     @property
     def mav(self) -> mavlink.MAVLink:
@@ -42,15 +72,53 @@ class Codec:
         return buf
 
     def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
+        """Every whole frame of the datagram. The hot messages come off a fast path while the datagram
+        goes well (whole, unsigned MAVLink 2 frames with a good CRC); from the first frame that is
+        anything else, pymavlink parses the rest — from a frame boundary, so exactly as it would have
+        parsed the whole datagram (``tests/test_codec_fast.py``)."""
+        good, at = self._fast(datagram) if self.fast else ([], 0)
+        if at == len(datagram):
+            return good
         rx = self._rx
         rx.buf = bytearray()
         rx.buf_index = 0
         rx.expected_length = mavlink.HEADER_LEN_V1 + 2
         rx.have_prefix_error = False
-        good = self._parse(rx, datagram)
+        good += self._parse(rx, datagram[at:] if at else datagram)
         if rx.buf_len() > 0:
             self.errors["truncated"] += 1
         return good
+
+    def _fast(self, data: bytes) -> tuple[list[MAVLinkMessage], int]:
+        """The leading run of well-formed hot frames, decoded as pymavlink's ``decode`` would; and where
+        that run ends."""
+        out: list[MAVLinkMessage] = []
+        at, n = 0, len(data)
+        while at + 12 <= n and data[at] == 0xFD and data[at + 2] == 0:  # MAVLink 2, no flag (unsigned)
+            mlen = data[at + 1]
+            end = at + 12 + mlen
+            ft = _FAST.get(data[at + 7] | data[at + 8] << 8 | data[at + 9] << 16)
+            if ft is None or end > n:
+                break
+            crc = data[end - 2] | data[end - 1] << 8
+            if mcrf4xx(data[at + 1 : end - 2] + ft.crc_extra, 0xFFFF) != crc:
+                break
+            payload = data[at + 10 : end - 2]
+            wire = ft.unpack(payload + bytes(ft.size - mlen) if mlen < ft.size else payload[: ft.size])
+            args = [wire[j] for j in ft.order]
+            for i in ft.strings:
+                args[i] = args[i].rstrip(b"\x00")
+            m = ft.cls(*args)
+            msgbuf = bytearray(data[at:end])
+            m._msgbuf = msgbuf
+            m._payload = msgbuf[6:-2]
+            m._crc = crc
+            m._header = mavlink.MAVLink_header(
+                ft.cls.id, 0, data[at + 3], mlen, data[at + 4], data[at + 5], data[at + 6]
+            )
+            out.append(m)
+            at = end
+        return out, at
 
     def decode_stream(self, chunk: bytes) -> list[MAVLinkMessage]:
         """A byte stream (TCP, serial): frames may span reads, so here the framing state is kept."""

@@ -1,0 +1,78 @@
+"""The codec's fast path for the hot messages decodes exactly what pymavlink decodes: valid datagrams,
+truncated ones, corrupted ones, mixed with other messages, signed and MAVLink 1 frames."""
+
+from __future__ import annotations
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.mavlink.codec import Codec
+
+u8, u16, u32 = st.integers(0, 255), st.integers(0, 2**16 - 1), st.integers(0, 2**32 - 1)
+i16, i32 = st.integers(-(2**15), 2**15 - 1), st.integers(-(2**31), 2**31 - 1)
+
+
+def _frames(mav: mavlink.MAVLink) -> st.SearchStrategy[bytes]:
+    def encoded(msg: mavlink.MAVLink_message) -> bytes:
+        buf = bytes(msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
+    adsb = st.builds(mavlink.MAVLink_adsb_vehicle_message, u32.map(lambda v: v & 0xFFFFFF), i32, i32, u8, i32,
+                     u16, u16, i16, st.binary(max_size=9).map(lambda b: b.replace(b"\0", b"A")), u8, u8, u16, u16)
+    gpi = st.builds(mavlink.MAVLink_global_position_int_message, u32, i32, i32, i32, i32, i16, i16, i16, u16)
+    hb = st.builds(mavlink.MAVLink_heartbeat_message, u8, u8, u8, u32, u8, st.just(3))
+    ts = st.builds(mavlink.MAVLink_timesync_message, st.integers(-(2**63), 2**63 - 1),
+                   st.integers(-(2**63), 2**63 - 1))
+    other = st.builds(mavlink.MAVLink_command_ack_message, u16, u8, u8, i32, u8, u8)  # the slow path's
+    return st.one_of(adsb, gpi, hb, ts, other).map(encoded)  # fmt: skip
+
+
+@st.composite
+def datagrams(draw) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=draw(u8), srcComponent=draw(u8))
+    frames = draw(st.lists(_frames(mav), min_size=1, max_size=6))
+    if draw(st.booleans()):  # a signed-flag frame or a MAVLink 1 frame somewhere: pymavlink's
+        odd = bytearray(frames[0])
+        odd[2] |= draw(st.sampled_from([mavlink.MAVLINK_IFLAG_SIGNED, 0x02]))
+        frames.insert(draw(st.integers(0, len(frames))), bytes(odd))
+    data = bytearray(b"".join(frames))
+    how = draw(st.sampled_from(["valid", "truncated", "flipped", "garbage", "mixed"]))
+    if how in ("truncated", "mixed"):
+        data = data[: draw(st.integers(0, len(data)))]
+    if how in ("flipped", "mixed") and data:
+        for _ in range(draw(st.integers(1, 4))):
+            data[draw(st.integers(0, len(data) - 1))] ^= 1 << draw(st.integers(0, 7))
+    if how == "garbage":
+        data = bytearray(draw(st.binary(max_size=20))) + data + bytearray(draw(st.binary(max_size=20)))
+    return bytes(data)
+
+
+def _seen(msgs: list) -> list:
+    return [
+        (m.get_type(), m.to_dict(), bytes(m.get_msgbuf()), bytes(m._payload or b""), m._crc, m.get_srcSystem(),
+         m.get_srcComponent(), m.get_seq(), m._header.incompat_flags, m._header.compat_flags, m._header.mlen,
+         m.get_signed())
+        for m in msgs
+    ]  # fmt: skip
+
+
+@settings(max_examples=1500, deadline=None)
+@given(datagrams())
+def test_the_fast_path_decodes_what_pymavlink_decodes(data) -> None:
+    fast, slow = Codec(255, 0), Codec(255, 0)
+    slow.fast = False
+    assert _seen(fast.decode(data)) == _seen(slow.decode(data))
+    assert fast.errors == slow.errors
+
+
+def test_the_fast_path_takes_the_hot_messages() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=156)
+    frames = [bytes(mav.adsb_vehicle_encode(i, 1, 2, 1, 3, 4, 5, 6, b"DRN00001", 14, 0, 0x1F, 0).pack(mav))
+              for i in range(5)]  # fmt: skip
+    codec = Codec(255, 0)
+    good, at = codec._fast(b"".join(frames))
+    assert at == sum(map(len, frames)) and [m.ICAO_address for m in good] == list(range(5))
+    good, at = codec._fast(frames[0] + b"\x00" + frames[1])  # garbage between: the rest is pymavlink's
+    assert at == len(frames[0]) and len(codec.decode(frames[0] + b"\x00" + frames[1])) == 2
