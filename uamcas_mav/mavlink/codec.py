@@ -41,6 +41,7 @@ class _FastType:
 
 
 _FAST = {i: _FastType(mavlink.mavlink_map[i]) for i in FAST_IDS}
+_ZEROS = tuple(bytes(k) for k in range(256))  # the zero bytes a stripped payload is padded back with
 
 
 class Codec:
@@ -104,12 +105,12 @@ class Codec:
             if mcrf4xx(data[at + 1 : end - 2] + ft.crc_extra, 0xFFFF) != crc:
                 break
             payload = data[at + 10 : end - 2]
-            wire = ft.unpack(payload + bytes(ft.size - mlen) if mlen < ft.size else payload[: ft.size])
+            wire = ft.unpack(payload + _ZEROS[ft.size - mlen] if mlen < ft.size else payload[: ft.size])
             args = [wire[j] for j in ft.order]
             for i in ft.strings:
                 args[i] = args[i].rstrip(b"\x00")
             m = ft.cls(*args)
-            msgbuf = bytearray(data[at:end])
+            msgbuf = bytearray(data) if at == 0 and end == n else bytearray(data[at:end])
             m._msgbuf = msgbuf
             m._payload = msgbuf[6:-2]
             m._crc = crc
