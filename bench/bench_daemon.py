@@ -252,11 +252,11 @@ def kernel_drops(port: int) -> int:
 
 
 def ingest_rate(ap: FakeAutopilot, pid: int, port: int) -> dict:
-    """ADSB_VEHICLE at a paced 20,000/s for 4 s, then as fast as this process can send for 4 s;
+    """ADSB_VEHICLE at a paced 20,000/s and 60,000/s for 4 s each, then as fast as this process can send;
     datagrams the daemon handled (sent minus the kernel's drops) per wall and per CPU second."""
     flood = [ap.track(200_000 + i, 30_000 + (i // 100) * 100, (i % 100) * 100) for i in range(5000)]
     out: dict = {}
-    for name, rate in (("paced", 20_000), ("max", math.inf)):
+    for name, rate in (("paced", 20_000), ("paced_60k", 60_000), ("max", math.inf)):
         c0, d0, t0, sent = cpu_s(pid), kernel_drops(port), time.perf_counter(), 0
         while time.perf_counter() - t0 < 4.0:
             chunk = flood[(sent % 5000) : (sent % 5000) + 200]

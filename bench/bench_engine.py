@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.common import machine
 from uamcas_mav.core.airborne import AirborneEngine
 from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.islands import load_islands
@@ -52,6 +57,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=5000)
     args = ap.parse_args()
+    print(machine())
     print(f"{'tracks':>7} {'situation':<10} {'median us':>10} {'p99 us':>10}  target")
     for n, target in ((10, 100.0), (1000, 2000.0)):
         for encounter in (False, True):

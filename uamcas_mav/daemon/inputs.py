@@ -27,13 +27,14 @@ from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.geo.frame import Frame
 
 CLASS_OF_PREFIX = {"DRN": 1, "BRD": 2, "UNK": 0}
+_FROM = {"autopilot": "from_autopilot", "traffic": "from_traffic"}  # the counters' keys, built once
 AIRBORNE_HEIGHT_M = 5.0  # above the nearest vertiport's ground
 AIRBORNE_VS_M_S = 1.0
 
 
 def class_code(msg: Any) -> int:
     """The intruder class carried by the detection sensor (docs/sitl.md): callsign prefix, else emitter type."""
-    prefix = str(msg.callsign)[:3]
+    prefix = msg.callsign[:3]  # pymavlink gives a str
     if prefix in CLASS_OF_PREFIX:
         return CLASS_OF_PREFIX[prefix]
     return 1 if msg.emitter_type == mavlink.ADSB_EMITTER_TYPE_UAV else 0
@@ -147,7 +148,7 @@ class TrackCollector:
     def add(self, msg: Any, t_s: float, source: str = "autopilot") -> None:
         """One report; ``source`` (the autopilot's forwarded traffic, or ``--traffic``) is counted. The
         same ICAO address from both sources is one track: the engine keeps the newest observation."""
-        self.stats[f"from_{source}"] += 1
+        self.stats[_FROM.get(source) or f"from_{source}"] += 1
         if msg.altitude_type != mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC:
             self.stats["pressure_altitude"] += 1
         if not msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
@@ -156,26 +157,19 @@ class TrackCollector:
         if abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000 or msg.heading > 36000:
             self.stats["out_of_range"] += 1
             return
+        # MAVLink units as they came: turned into SI for the whole batch at once in take()
         self._rows.append(
-            (
-                msg.ICAO_address,
-                t_s - msg.tslc,
-                msg.lat * 1e-7,
-                msg.lon * 1e-7,
-                msg.altitude / 1000.0,
-                msg.hor_velocity / 100.0,
-                math.radians(msg.heading / 100.0),
-                msg.ver_velocity / 100.0,
-                class_code(msg),
-            )
-        )
+            (msg.ICAO_address, t_s - msg.tslc, msg.lat, msg.lon, msg.altitude, msg.hor_velocity, msg.heading,
+             msg.ver_velocity, class_code(msg))
+        )  # fmt: skip
 
     def take(self) -> TrackBatch:
         if not self._rows:
             return TrackBatch.empty()
-        a = np.array(self._rows)
+        a = np.array(self._rows, float)
         self._rows = []
-        x, y, z = self.frame.to_local(a[:, 2], a[:, 3], a[:, 4])
+        x, y, z = self.frame.to_local(a[:, 2] * 1e-7, a[:, 3] * 1e-7, a[:, 4] / 1000.0)
         return TrackBatch.of(
-            a[:, 0].astype(np.int64), a[:, 1], x, y, z, a[:, 5], a[:, 6], a[:, 7], a[:, 8].astype(np.int64)
-        )
+            a[:, 0].astype(np.int64), a[:, 1], x, y, z, a[:, 5] / 100.0, np.radians(a[:, 6] / 100.0),
+            a[:, 7] / 100.0, a[:, 8].astype(np.int64),
+        )  # fmt: skip

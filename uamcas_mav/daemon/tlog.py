@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import BinaryIO
 
+_STAMP = struct.Struct(">Q").pack
+
 
 class TlogWriter:
     def __init__(self, path: Path) -> None:
@@ -20,7 +22,7 @@ class TlogWriter:
         if self._fh is None:
             return
         t = time.time() if t_unix_s is None else t_unix_s
-        self._fh.write(struct.pack(">Q", int(t * 1e6)) + frame)
+        self._fh.write(_STAMP(int(t * 1e6)) + frame)
         self.frames += 1
 
     def close(self) -> None:

@@ -114,9 +114,8 @@ class Codec:
             m._msgbuf = msgbuf
             m._payload = msgbuf[6:-2]
             m._crc = crc
-            m._header = mavlink.MAVLink_header(
-                ft.cls.id, 0, data[at + 3], mlen, data[at + 4], data[at + 5], data[at + 6]
-            )
+            h = m._header  # the constructor's MAVLink_header(msgId): filled in, not built a second time
+            h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent = data[at + 3], mlen, *data[at + 4 : at + 7]
             out.append(m)
             at = end
         return out, at
