@@ -453,9 +453,10 @@ class Daemon:
         if not math.isfinite(own.t_s) or own.t_s > now_s:
             return
         result = self.engine.step(now_s, own, batch)
-        self._report(result, now_s)
-        for m in result.manoeuvres:
+        self._report_phases(result)
+        for m in result.manoeuvres:  # the commands before the announcements: they are what is urgent
             self._fly(m, now_s)
+        self._announce(result, now_s)
         self._divert_landing(now_s)
         self._periodic(now_s, result)
 
@@ -712,7 +713,7 @@ class Daemon:
             for msg in self.confirm.submit(f"land at {d.vertiport}", commands, self._timer(), None, None, now_s):
                 self._send(msg)
 
-    def _report(self, result: StepResult, now_s: float) -> None:
+    def _report_phases(self, result: StepResult) -> None:
         for ch in result.phase_changes:
             self._event(
                 ch.t_s, ch.target.value, f"phase {ch.source.value} -> {ch.target.value}", ch.track_id, ch.reason
@@ -721,6 +722,9 @@ class Daemon:
                 "phase", ch.t_s, {"from": ch.source.value, "to": ch.target.value, "reason": ch.reason,
                                   "track": ch.track_id},
             )  # fmt: skip
+
+    def _announce(self, result: StepResult, now_s: float) -> None:
+        """The step's alerts (STATUSTEXT, MQTT) and COLLISION reports."""
         for a in result.alerts:
             self._statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}"[:50])
             self._publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
