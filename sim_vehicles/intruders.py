@@ -145,7 +145,7 @@ class IntruderSet:
             pos, top = self.pos, self._top_speed
         else:
             active = self.active(t_s)
-            steps = np.floor((self.appear_s[~active].min() - t_s) / dt_s) - 1
+            steps = self._steps_to_appear(t_s, dt_s, active)
             if not active.any():
                 return int(max(0, min(steps, 1e9)))
             pos, top = self.pos[active], self._top_speed[active]
@@ -162,13 +162,15 @@ class IntruderSet:
         """Whole steps for which no intruder, appeared or appearing, can come within ``reach_m`` of the
         ownship, at the fastest it can fly (``speed_bound``) whatever it does: a bound on distance only."""
         active = self.active(t_s)
-        steps = np.inf
-        if (~active).any():
-            steps = np.floor((self.appear_s[~active].min() - t_s) / dt_s) - 1
+        steps = self._steps_to_appear(t_s, dt_s, active) if t_s < self.all_in_s else np.inf
         if active.any():
             d = np.linalg.norm(self.pos[active] - own_pos, axis=1) - reach_m
             steps = min(steps, float(np.floor((d / ((own_speed_m_s + self.speed_bound[active]) * dt_s)).min())))
         return int(max(0, min(steps, 1e9)))
+
+    def _steps_to_appear(self, t_s: float, dt_s: float, active: NDArray[np.bool_]) -> float:
+        """Whole steps before the next intruder appears (some has not yet)."""
+        return float(np.floor((self.appear_s[~active].min() - t_s) / dt_s) - 1)
 
     def step(self, t_s: float, dt_s: float, own_pos: NDArray[np.float64], own_vel: NDArray[np.float64]) -> None:
         """Advance from ``t_s`` to ``t_s + dt_s``; an intruder appearing inside the step moves only from then."""

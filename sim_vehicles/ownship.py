@@ -131,19 +131,8 @@ class Ownship:
         self.target_alt_m = self.cruise_alt_m
         self._skip_passed_waypoints()
 
-    def _first_ahead(self) -> int:
-        """``geo.polyline.first_ahead`` on the float points (it runs every step off the route)."""
-        pts, x, y = self._pts, self.s.x_m, self.s.y_m
-        k = max(1, self.wp)
-        while k < len(pts) - 1:
-            (ax, ay), (bx, by) = pts[k - 1], pts[k]
-            if (x - bx) * (bx - ax) + (y - by) * (by - ay) < 0.0:
-                return k
-            k += 1
-        return min(k, len(pts) - 1)
-
     def _skip_passed_waypoints(self) -> None:
-        self.wp = first_ahead(self.route, self.wp, np.array([self.s.x_m, self.s.y_m]))
+        self.wp = first_ahead(self._pts, self.wp, (self.s.x_m, self.s.y_m))
 
     @property
     def landed(self) -> bool:
@@ -160,7 +149,7 @@ class Ownship:
     def own_state(self) -> OwnState:
         s = self.s
         # where a resume would rejoin: the first waypoint not yet abeam (as the daemon judges it)
-        b = self._pts[self._first_ahead() if self.mode != "route" else self.wp]
+        b = self._pts[first_ahead(self._pts, self.wp, (s.x_m, s.y_m)) if self.mode != "route" else self.wp]
         resume = math.atan2(b[0] - s.x_m, b[1] - s.y_m) % (2 * math.pi)
         return OwnState(
             s.t_s,

@@ -118,8 +118,8 @@ class AirborneEngine:
     @property
     def quiet(self) -> bool:
         """The last step saw a quiet sky: clear (or diverting), every track trusted and beyond the
-        caution envelope's reach. Until a track comes that near or a new one appears, steps would decide nothing (what a
-        fast-time caller may skip)."""
+        caution envelope's reach. Until a track comes that near or a new one appears, steps would
+        decide nothing (what a fast-time caller may skip)."""
         return self._quiet
 
     def threats(self) -> dict[int, tuple[int, float, float]]:

@@ -266,7 +266,7 @@ class Daemon:
         self.streams.seen(msg.get_msgId(), self._timer())
         if t == "ADSB_VEHICLE":
             self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "autopilot")
-            self._step_pending = not self.lockstep  # _want_step, inline: it runs for every track report
+            self._want_step()
         elif t == "GLOBAL_POSITION_INT":
             self.own.update(msg)
             if self.clock.observe(msg.time_boot_ms / 1000.0):

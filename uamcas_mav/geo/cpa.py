@@ -48,7 +48,8 @@ def cpa(rel_pos: NDArray[np.float64], rel_vel: NDArray[np.float64], horizon_s: f
 def cpa_scalar(
     rel_pos: tuple[float, float, float], rel_vel: tuple[float, float, float], horizon_s: float = math.inf
 ) -> CpaScalar:
-    """Plain-Python reference for :func:`cpa` (tests check the kernel against it)."""
+    """:func:`cpa` for one pair, in plain Python: the tests' reference for the kernel, and the fast path
+    for a single intruder (a few float operations beat a dozen array calls)."""
     px, py, pz = rel_pos
     vx, vy, vz = rel_vel
     v2 = vx * vx + vy * vy + vz * vz

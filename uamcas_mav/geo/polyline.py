@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -29,14 +31,17 @@ def along_track_m(point_xy: NDArray[np.float64], poly_xy: NDArray[np.float64]) -
     return float(seg[:k].sum() + t[k] * seg[k])
 
 
-def first_ahead(points_xy: NDArray[np.float64], start: int, pos_xy: NDArray[np.float64]) -> int:
+def first_ahead(points_xy: Sequence[Sequence[float]], start: int, pos_xy: Sequence[float]) -> int:
     """The first point from ``start`` on that ``pos_xy`` has not yet come abeam of, along the legs
     that lead to it: where to rejoin a route after a manoeuvre without turning back. The last point
-    when all are behind. ``start`` >= 1 (point ``start - 1`` begins the leg)."""
+    when all are behind. ``start`` >= 1 (point ``start - 1`` begins the leg). Plain arithmetic over
+    points (an (m, 2) array or a list of pairs): it runs every step of a simulated manoeuvre."""
+    x, y = float(pos_xy[0]), float(pos_xy[1])
     k = max(1, start)
-    while k < len(points_xy) - 1:
-        leg = points_xy[k] - points_xy[k - 1]
-        if float(np.dot(pos_xy - points_xy[k], leg)) < 0.0:
+    last = len(points_xy) - 1
+    while k < last:
+        (ax, ay), (bx, by) = points_xy[k - 1], points_xy[k]
+        if (x - bx) * (bx - ax) + (y - by) * (by - ay) < 0.0:
             return k
         k += 1
-    return min(k, len(points_xy) - 1)
+    return min(k, last)

@@ -32,7 +32,7 @@ from uamcas_mav.core.outputs import (
     TurnTo,
 )
 from uamcas_mav.core.phases import Phase
-from uamcas_mav.geo.cpa import EPS_V2, Cpa, cpa
+from uamcas_mav.geo.cpa import cpa, cpa_scalar
 from uamcas_mav.islands import Islands
 from uamcas_mav.scenario import Scenario
 
@@ -192,8 +192,8 @@ def fly(
     # Without CAS nobody looks at the sensor: only the behaviours' reach bounds a coast.
     behaviour_m = max(intruders.pursue_range_m, intruders.birds.range_m)
     far_m = max(scenario.sensor.range_m, behaviour_m) if engine is not None else behaviour_m
-    cruise_m_s = islands.configurations[configuration].cruise_m_s
     cfg = islands.configurations[configuration]
+    cruise_m_s = cfg.cruise_m_s
     own_max_m_s = math.hypot(cfg.cruise_m_s, max(cfg.climb_m_s, cfg.descent_m_s))  # any mode, any phase
     # Sensing windows: steps on which sweeping and stepping the engine would decide nothing, so skipped
     # (the ownship and the intruders are still stepped, the CPA still watched). An idle engine (clear or
@@ -202,8 +202,7 @@ def fly(
     # (or any behaviour's), or cross the sensor's range (no track appears or is lost), and shorter than a
     # track's maximum age — and only for a sensor that draws no random numbers then, so that a skipped
     # sweep cannot shift the seeded stream. Steady stretches inside a window are flown at once.
-    near_m = max(env.caution_reach_m, islands.configurations.vertical_envelope.caution_reach_m,
-                 intruders.pursue_range_m, intruders.birds.range_m)  # fmt: skip
+    near_m = max(env.caution_reach_m, islands.configurations.vertical_envelope.caution_reach_m, behaviour_m)
     quiet_ok = (
         s.dropout_p == 0 and s.position_sigma_m == 0 and s.velocity_sigma_m_s == 0 and s.latency_s <= 0
         and near_m < s.range_m
@@ -295,13 +294,13 @@ def fly(
             if near.size < r.shape[0]:
                 r, rv = r[near], rv[near]
         if r.shape[0] == 1:  # the usual case near an encounter: one intruder, in plain floats
-            back, nearest, h, v = _looking_back_one(*r[0].tolist(), *rv[0].tolist(), dt_s)
+            back, nearest, h, v = cpa_scalar(tuple(r[0].tolist()), tuple((-rv[0]).tolist()), dt_s)
             if nearest < best[0]:
                 best = (nearest, h, v, t - back)
             collision |= h <= env.collision_m and v <= env.collision_half_height_m
             warning |= h <= env.warning_m and v <= env.warning_half_height_m
             continue
-        c = _looking_back(r, rv, dt_s)
+        c = cpa(r, -rv, dt_s)  # looking back over the step just flown
         k = int(c.distance_m.argmin())
         nearest = float(c.distance_m[k])
         if nearest < best[0]:
@@ -340,29 +339,6 @@ def fly(
         counters=counters,
         **cpa_fields,
     )
-
-
-def _looking_back(rel: np.ndarray, relv: np.ndarray, dt_s: float) -> Cpa:
-    """The closest approach of each intruder over the step just flown, back from now by up to ``dt_s``:
-    ``cpa(rel, -relv, dt_s)`` term for term (the same numbers), in fewer calls — it runs every step."""
-    v2 = np.einsum("ij,ij->i", relv, relv)
-    back = np.einsum("ij,ij->i", rel, relv) / np.maximum(v2, EPS_V2)
-    back = np.minimum(np.maximum(np.where(v2 > EPS_V2, back, 0.0), 0.0), dt_s)
-    at = rel - relv * back[:, None]
-    horizontal = np.hypot(at[:, 0], at[:, 1])
-    vertical = np.abs(at[:, 2])
-    return Cpa(back, np.hypot(horizontal, vertical), horizontal, vertical)
-
-
-def _looking_back_one(
-    rx: float, ry: float, rz: float, vx: float, vy: float, vz: float, dt_s: float
-) -> tuple[float, float, float, float]:
-    """``_looking_back`` for one intruder, in floats: (time back, distance, horizontal, vertical)."""
-    v2 = vx * vx + vy * vy + vz * vz
-    back = min(max((rx * vx + ry * vy + rz * vz) / v2, 0.0), dt_s) if v2 > EPS_V2 else 0.0
-    x, y, z = rx - vx * back, ry - vy * back, rz - vz * back
-    h = math.hypot(x, y)
-    return back, math.hypot(h, abs(z)), h, abs(z)
 
 
 def energy_kwh(islands: Islands, configuration: str, vertical_s: float, flight_s: float | None) -> float | None:
