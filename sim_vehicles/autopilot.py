@@ -99,6 +99,7 @@ class Autopilot:
         }
         self._intervals: dict[str, dict[int, float]] = {}  # link -> message id -> interval (s)
         self._next_due: dict[str, dict[int, float]] = {}
+        self._soonest: dict[str, float] = {}  # link -> the earliest next_due: most steps have nothing due
         self.stats: Counter[str] = Counter()
         self.now_s = 0.0
         self._geodetic_key: tuple[float, float, float] | None = None
@@ -108,6 +109,7 @@ class Autopilot:
         rates = STOCK_RATES_HZ if stock else DEFAULT_RATES_HZ
         self._intervals[name] = {k: 1.0 / v for k, v in rates.items()}
         self._next_due[name] = dict.fromkeys(self._intervals[name], 0.0)
+        self._soonest[name] = 0.0
 
     def wants(self, link: str, msg_id: int) -> bool:
         """Is this message streamed on the link (the sensor's ADSB_VEHICLE asks this)."""
@@ -131,8 +133,7 @@ class Autopilot:
         s = self.vehicle.s
         key = (s.x_m, s.y_m, s.z_m)
         if self._geodetic_key != key:
-            lat, lon, alt = self.frame.to_geodetic(*key)
-            self._geodetic_key, self._geodetic = key, (float(lat), float(lon), float(alt))
+            self._geodetic_key, self._geodetic = key, self.frame.point_to_geodetic(*key)
         return self._geodetic
 
     def _local(self, lat: float, lon: float, alt: float, frame: int) -> tuple[float, float, float]:
@@ -296,7 +297,7 @@ class Autopilot:
             intervals[msg_id] = interval_us / 1e6
         else:
             return M.MAV_RESULT_DENIED, []
-        self._next_due[link][msg_id] = self.now_s
+        self._next_due[link][msg_id] = self._soonest[link] = self.now_s
         return M.MAV_RESULT_ACCEPTED, []
 
     def _data_stream(self, link: str, group: int, rate_hz: int, start: bool) -> None:
@@ -306,7 +307,7 @@ class Autopilot:
         for msg_id in DATA_STREAMS[group]:
             if start and rate_hz > 0:
                 self._intervals[link][msg_id] = 1.0 / rate_hz
-                self._next_due[link][msg_id] = self.now_s
+                self._next_due[link][msg_id] = self._soonest[link] = self.now_s
             else:
                 self._intervals[link].pop(msg_id, None)
 
@@ -411,15 +412,26 @@ class Autopilot:
 
     # ------------------------------------------------------------------ telemetry
     def due(self, now_s: float, link: str) -> list[int]:
-        """The stream messages due on a link now (built once per step by the runner, however many links)."""
+        """The stream messages due on a link now (built once per step by the runner, however many links).
+
+        A stream starts when asked for, then keeps to its rate's grid of sim time (a 10 Hz stream at
+        whole tenths of a second): streams of related rates and the sensor's sweeps go out in the
+        same steps, so a lockstep companion is woken at 10 Hz, not at 20 by two streams out of phase."""
+        now = now_s + 1e-9
+        if now < self._soonest[link]:
+            return []
         out = []
         next_due = self._next_due[link]
+        soonest = math.inf
         for msg_id, interval in self._intervals[link].items():
             if msg_id == M.MAVLINK_MSG_ID_ADSB_VEHICLE:
                 continue  # forwarded per sensor sweep by the runner
-            if now_s + 1e-9 >= next_due.get(msg_id, 0.0):
-                next_due[msg_id] = max(next_due.get(msg_id, 0.0) + interval, now_s)
+            due = next_due.get(msg_id, 0.0)
+            if now >= due:
+                next_due[msg_id] = due = (math.floor(now / interval) + 1) * interval
                 out.append(msg_id)
+            soonest = min(soonest, due)
+        self._soonest[link] = soonest
         return out
 
     def build(self, msg_id: int) -> Any | None:

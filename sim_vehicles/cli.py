@@ -103,7 +103,15 @@ def run(args: argparse.Namespace) -> int:
     if args.truth is not None:
         sitl.write_truth(args.truth)
     log = logging.getLogger("sitl")
-    log.info("stopped at t=%.1f s after %d steps, %d overruns", sitl.now_s, sitl.stats.steps, sitl.stats.overruns)
+    st = sitl.stats
+    log.info(
+        "stopped at t=%.1f s after %d steps (%d handshakes, %.0fx real time), %d overruns",
+        sitl.now_s,
+        st.steps,
+        st.handshakes,
+        sitl.now_s / st.wall_s if st.wall_s > 0 else math.inf,
+        st.overruns,
+    )
     log.info("decode errors: %s", dict(sitl.ap_codec.errors))
     for name, link in sitl.links.items():
         log.info("link %s: %s", name, dict(link.stats))

@@ -55,7 +55,7 @@ def adsb_payloads(batch: TrackBatch, frame: Frame) -> NDArray[np.void]:
     p["altitude"] = np.rint(np.asarray(alt) * 1000)
     p["heading"] = np.rint(np.degrees(batch.course_rad) * 100).astype(np.int64) % 36000
     p["hor_velocity"] = np.minimum(np.rint(batch.speed_m_s * 100), 65535)
-    p["ver_velocity"] = np.clip(np.rint(batch.vz_m_s * 100), -32768, 32767)
+    p["ver_velocity"] = np.minimum(np.maximum(np.rint(batch.vz_m_s * 100), -32768), 32767)  # np.clip: 4x slower
     sign = p["callsign"]
     sign[:, :3] = _PREFIX_BYTES[np.where((code >= 0) & (code < len(_PREFIX_BYTES)), code, 0)]
     sign[:, 3:8] = (ids[:, None] % 100000) // _DIGITS % 10 + ord("0")

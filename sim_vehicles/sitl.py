@@ -5,13 +5,17 @@ intruder truth, then the sensor at its own rate (ADSB_VEHICLE from component 156
 autopilot's telemetry streams. Time is one integer tick counter times ``dt_s``; real time is a
 pacing policy on top (``speedup``), which reports overruns instead of silently lagging.
 
-Lockstep (``lockstep_peers``): after every step the autopilot sends TIMESYNC(tc1=0, ts1=sim time
-in ns) on every link; the step after it is taken only when each registered companion link has
-answered TIMESYNC(tc1 != 0, ts1 = that same value), which a companion sends once it has handled
-everything the step produced (and sent whatever it wanted to send in reply, which UDP on loopback
-delivers before the answer). A companion that stays silent for ``lockstep_timeout_s`` of wall
-time is dropped from the lockstep, logged and counted, so a dead companion cannot hang the run.
-Without registered companions lockstep runs as fast as the CPU allows.
+Lockstep (``lockstep_peers``): after a step that sent a registered companion anything, the
+autopilot sends it TIMESYNC(tc1=0, ts1=sim time in ns), the last frame of the step's one datagram;
+the next step is taken only when each companion told something has answered TIMESYNC(tc1 != 0,
+ts1 = that same value), which a companion sends once it has handled everything the step produced
+(and sent whatever it wanted to send in reply, which UDP on loopback delivers before the answer).
+A step that told a companion nothing is not waited on: the companion has nothing new to act on,
+and everything it sends goes out with an answer, so it cannot miss a step it would have acted in
+(its timers run on the sim times it is told, at 10 Hz while the position stream runs). A
+companion that stays silent for ``lockstep_timeout_s`` of wall time is dropped from the lockstep,
+logged and counted, so a dead companion cannot hang the run. Without registered companions
+lockstep runs as fast as the CPU allows.
 
 Routing (MAVLink): a message addressed to this vehicle (target system 1, component 0 or 1) is
 consumed; every other message received on one link is forwarded to the others, so a GCS sees the
@@ -63,6 +67,8 @@ class TruthSample:
 @dataclass
 class SitlStats:
     steps: int = 0
+    handshakes: int = 0  # steps a companion was told something in, and answered (or timed out)
+    wall_s: float = 0.0  # of the stepping loop
     overruns: int = 0
     max_lag_s: float = 0.0
     routed: Counter[str] = field(default_factory=Counter)
@@ -117,7 +123,7 @@ class Sitl:
         self.lockstep_timeout_s = lockstep_timeout_s
         self._awaiting: set[str] = set()
         self._pending_ts = -1
-        self._acked = asyncio.Event()
+        self._acked: asyncio.Future[bool] | None = None
 
     @property
     def now_s(self) -> float:
@@ -130,17 +136,31 @@ class Sitl:
                 self.links[name] = await stack.enter_async_context(UdpLink(ep, codec, self._on_message, name))
             start = time.monotonic()
             end_tick = round(duration_s / self.dt_s)
+            links = list(self.links.values())
             while self.tick < end_tick:
+                for link in links:
+                    link.cork()  # the step's frames, TIMESYNC last, go out packed at the uncork
                 self.step()
-                if self.until_landed and self.autopilot.vehicle.touchdown_s is not None:
+                landed = self.until_landed and self.autopilot.vehicle.touchdown_s is not None
+                if landed:
                     self._record_truth()  # the touch-down itself, whatever the sensor phase
+                told = [] if landed else [n for n in self.lockstep_peers if self.links[n].holding]
+                if told:
+                    self._pending_ts = self.tick * round(self.dt_s * 1e9)
+                    data = self.ap_codec.encode(self.ap_codec.mav.timesync_encode(0, self._pending_ts))
+                    for name in told:
+                        self.links[name].send_bytes(data)
+                for link in links:
+                    link.uncork()
+                if landed:
                     break
-                if self.lockstep_peers:
-                    await self._handshake()
-                if math.isinf(self.speedup):
-                    await asyncio.sleep(0)
-                else:
+                if told:
+                    await self._handshake(told)
+                if not math.isinf(self.speedup):
                     await self._pace(start)  # in lockstep too: no faster than the speedup (to watch on a GCS)
+                elif not told:
+                    await asyncio.sleep(0)  # let what arrived be handled
+            self.stats.wall_s = time.monotonic() - start
 
     async def _pace(self, start: float) -> None:
         target = start + self.now_s / self.speedup
@@ -152,14 +172,15 @@ class Sitl:
         else:
             await asyncio.sleep(-lag)
 
-    async def _handshake(self) -> None:
-        self._pending_ts = self.tick * round(self.dt_s * 1e9)
-        self._awaiting = set(self.lockstep_peers)
-        self._acked.clear()
-        self._broadcast([self.ap_codec.mav.timesync_encode(0, self._pending_ts)], self.ap_codec)
-        try:
-            await asyncio.wait_for(self._acked.wait(), self.lockstep_timeout_s)
-        except TimeoutError:
+    async def _handshake(self, told: list[str]) -> None:
+        """Wait for every companion told something this step to answer its TIMESYNC."""
+        loop = asyncio.get_running_loop()
+        self._awaiting = set(told)
+        self._acked = acked = loop.create_future()
+        timer = loop.call_later(self.lockstep_timeout_s, lambda: acked.done() or acked.set_result(False))
+        answered = await acked
+        timer.cancel()
+        if not answered:
             for name in sorted(self._awaiting):
                 _log.warning(
                     "lockstep: %s silent for %.1f s at t=%.2f s, dropped from the lockstep",
@@ -169,6 +190,7 @@ class Sitl:
                 )
                 self.stats.routed[f"lockstep_dropped_{name}"] += 1
             self.lockstep_peers -= self._awaiting
+        self.stats.handshakes += 1
 
     def write_truth(self, path: Path) -> None:
         """Ground truth, one JSON line per sensor step (the metrics use this, never the tracks)."""
@@ -226,8 +248,8 @@ class Sitl:
             )
         elif msg.ts1 == self._pending_ts and link.name in self._awaiting:
             self._awaiting.discard(link.name)
-            if not self._awaiting:
-                self._acked.set()
+            if not self._awaiting and self._acked is not None and not self._acked.done():
+                self._acked.set_result(True)
 
     def _record_truth(self) -> None:
         own = self.autopilot.vehicle.s

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -67,13 +68,18 @@ def test_batch_frames_are_pymavlinks_frames_and_decode_to_every_field(islands, r
         assert {f: getattr(m, f) for f in w} == w
 
 
-def test_many_frames_take_the_column_wise_crc_and_still_match(islands) -> None:
-    n = 1200  # above the size from which the CRC runs over all frames at once
+@pytest.mark.parametrize("n", [100, 1200])  # numpy builds the frames from 64, the CRC runs column-wise from 768
+def test_many_frames_take_the_array_paths_and_still_match(islands, n) -> None:
     rng = np.random.default_rng(3)
     batch = TrackBatch.of(np.arange(n), 1.0, rng.uniform(-9e3, 9e3, n), rng.uniform(-9e3, 9e3, n),
                           rng.uniform(0, 900, n), rng.uniform(0, 60, n), rng.uniform(0, 6.28, n),
                           rng.uniform(-10, 10, n), rng.integers(0, 3, n))  # fmt: skip
-    blob, _ = adsb_frames(batch, islands.geography.frame, Codec(1, 156).mav)
+    frame, single = islands.geography.frame, Codec(1, 156)
+    blob, _ = adsb_frames(batch, frame, Codec(1, 156).mav)
+    want = [expected(batch, frame, k) for k in range(n)]
+    assert blob == b"".join(
+        single.encode(single.mav.adsb_vehicle_encode(**{**w, "callsign": w["callsign"].encode()})) for w in want
+    )
     decoded = Codec(255, 0).decode(blob)
     assert [m.ICAO_address for m in decoded] == list(range(n))
     assert [m.callsign for m in decoded[:3]] == [callsign(int(c), i) for i, c in enumerate(batch.class_code[:3])]

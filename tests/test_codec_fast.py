@@ -25,8 +25,10 @@ def _frames(mav: mavlink.MAVLink) -> st.SearchStrategy[bytes]:
     hb = st.builds(mavlink.MAVLink_heartbeat_message, u8, u8, u8, u32, u8, st.just(3))
     ts = st.builds(mavlink.MAVLink_timesync_message, st.integers(-(2**63), 2**63 - 1),
                    st.integers(-(2**63), 2**63 - 1))
+    f32 = st.floats(width=32, allow_nan=False)  # NaN decodes alike but never compares equal
+    att = st.builds(mavlink.MAVLink_attitude_message, u32, f32, f32, f32, f32, f32, f32)
     other = st.builds(mavlink.MAVLink_command_ack_message, u16, u8, u8, i32, u8, u8)  # the slow path's
-    return st.one_of(adsb, gpi, hb, ts, other).map(encoded)  # fmt: skip
+    return st.one_of(adsb, gpi, att, hb, ts, other).map(encoded)  # fmt: skip
 
 
 @st.composite

@@ -89,7 +89,9 @@ async def test_two_lockstep_runs_give_identical_truth(tmp_path) -> None:
     a, comp_a = await fly(tmp_path, "a", 30.0, scenario)
     b, _ = await fly(tmp_path, "b", 30.0, scenario)
     c, _ = await fly(tmp_path, "c", 31.0, scenario)
-    assert comp_a.steps == 60 / 0.05  # the companion acknowledged every step
+    # consulted at every step that told it something: it asked for no stream, so the first step and
+    # then the autopilot's 1 Hz HEARTBEAT, on the whole seconds
+    assert comp_a.steps == 1 + 60
     assert len(a) == 600 and a[-1]["t_s"] == pytest.approx(60.0)
     assert a == b
     assert a[0]["own"][2] == 0.0 and max(s["own"][2] for s in a) == pytest.approx(60.0, abs=0.5)

@@ -121,7 +121,8 @@ class TrackBatch:
 
     @classmethod
     def empty(cls) -> TrackBatch:
-        return cls.of(np.zeros(0, np.int64), [], [], [], [], [], [], [], [])
+        """No reports: one frozen instance, shared, so that an idle step costs nothing to build."""
+        return _EMPTY
 
     @classmethod
     def concat(cls, *batches: TrackBatch) -> TrackBatch:
@@ -164,3 +165,6 @@ class TrackBatch:
     @property
     def class_code(self) -> NDArray[np.float64]:
         return self.fields[7]
+
+
+_EMPTY = TrackBatch.of(np.zeros(0, np.int64), [], [], [], [], [], [], [], [])

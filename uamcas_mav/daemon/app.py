@@ -43,7 +43,7 @@ from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.stacks import StackHandler, handler_for
 from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
-from uamcas_mav.geo.frame import geodesic_bearing_rad, geodesic_distance_m
+from uamcas_mav.geo.frame import geodesic_bearing_point, geodesic_distance_m
 from uamcas_mav.geo.polyline import first_ahead
 from uamcas_mav.islands import Islands
 from uamcas_mav.islands.configurations import WARNING
@@ -279,8 +279,10 @@ class Daemon:
             if self.lockstep and msg.tc1 == 0 and msg.get_srcComponent() == 1:
                 self._lockstep_t_s = msg.ts1 / 1e9
                 self.step(msg.ts1 / 1e9)
+                link.cork()  # the step's commands and announcements and the answer: one datagram
                 self._flush()
                 link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
+                link.uncork()
         elif t.startswith("MISSION_") and t not in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
             replies, done = self.missions.handle(msg, self._timer())
             for r in replies:
@@ -787,5 +789,4 @@ class Daemon:
             seq = first_ahead(self._mission_xy[1], seq, np.array([self.own.x_m, self.own.y_m]))
         self.own.resume_seq = seq
         _, lat, lon, _ = mission[seq]
-        la, lo, _ = self.frame.to_geodetic(self.own.x_m, self.own.y_m, 0.0)
-        self.own.resume_course_rad = float(geodesic_bearing_rad(la, lo, lat, lon))
+        self.own.resume_course_rad = geodesic_bearing_point(self.own.lat_deg, self.own.lon_deg, lat, lon)

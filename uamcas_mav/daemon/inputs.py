@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from uamcas_mav.core.inputs import OwnState, TrackBatch
+from uamcas_mav.core.inputs import FIELDS, OwnState, TrackBatch
 from uamcas_mav.geo.frame import Frame
 
 CLASS_OF_PREFIX = {"DRN": 1, "BRD": 2, "UNK": 0}
@@ -49,6 +49,8 @@ class OwnTracker:
     #: the nearest one, since V2 lies 71 m above V1
     vertiports_m: np.ndarray | None = None
     t_s: float = math.nan
+    lat_deg: float = math.nan  # as GLOBAL_POSITION_INT gave them (x, y: the same point in the frame)
+    lon_deg: float = math.nan
     x_m: float = math.nan
     y_m: float = math.nan
     z_m: float = math.nan
@@ -75,9 +77,9 @@ class OwnTracker:
             if abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000:
                 self.rejected += 1
                 return
-            x, y, z = self.frame.to_local(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt / 1000.0)
+            self.lat_deg, self.lon_deg = msg.lat * 1e-7, msg.lon * 1e-7
+            self.x_m, self.y_m, self.z_m = self.frame.point_to_local(self.lat_deg, self.lon_deg, msg.alt / 1000.0)
             self.t_s = msg.time_boot_ms / 1000.0
-            self.x_m, self.y_m, self.z_m = float(x), float(y), float(z)
             self.vn, self.ve, self.vu = msg.vx / 100.0, msg.vy / 100.0, -msg.vz / 100.0
             self.heading_rad = math.radians(msg.hdg / 100.0) if msg.hdg != 65535 else self.yaw_rad
         elif t == "ATTITUDE":
@@ -166,10 +168,13 @@ class TrackCollector:
     def take(self) -> TrackBatch:
         if not self._rows:
             return TrackBatch.empty()
-        a = np.array(self._rows, float)
+        a = np.array(self._rows, float).T  # one row per field, in the order of add()
         self._rows = []
-        x, y, z = self.frame.to_local(a[:, 2] * 1e-7, a[:, 3] * 1e-7, a[:, 4] / 1000.0)
-        return TrackBatch.of(
-            a[:, 0].astype(np.int64), a[:, 1], x, y, z, a[:, 5] / 100.0, np.radians(a[:, 6] / 100.0),
-            a[:, 7] / 100.0, a[:, 8].astype(np.int64),
-        )  # fmt: skip
+        fields = np.empty((len(FIELDS), a.shape[1]))
+        fields[0] = a[1]
+        fields[1], fields[2], fields[3] = self.frame.to_local(a[2] * 1e-7, a[3] * 1e-7, a[4] / 1000.0)
+        fields[4] = a[5] / 100.0
+        fields[5] = np.radians(a[6] / 100.0)
+        fields[6] = a[7] / 100.0
+        fields[7] = a[8]  # class codes came as integers (class_code): nothing for of() to check
+        return TrackBatch.of_fields(a[0].astype(np.int64), fields, None)

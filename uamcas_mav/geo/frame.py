@@ -10,6 +10,7 @@ Courses are radians clockwise from true north.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,6 +49,16 @@ class Frame:
         lon, lat = self._fwd.transform(np.asarray(x_m, float), np.asarray(y_m, float), direction="INVERSE")
         return np.asarray(lat, float), np.asarray(lon, float), np.asarray(z_m, float) + self.origin_alt_amsl_m
 
+    def point_to_local(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> tuple[float, float, float]:
+        """:meth:`to_local` of one point in plain floats: a fifth of the cost, for what runs every step."""
+        x, y = self._fwd.transform(float(lon_deg), float(lat_deg))
+        return float(x), float(y), float(alt_amsl_m) - self.origin_alt_amsl_m
+
+    def point_to_geodetic(self, x_m: float, y_m: float, z_m: float) -> tuple[float, float, float]:
+        """:meth:`to_geodetic` of one point in plain floats."""
+        lon, lat = self._fwd.transform(float(x_m), float(y_m), direction="INVERSE")
+        return float(lat), float(lon), float(z_m) + self.origin_alt_amsl_m
+
 
 def _inv(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLike) -> tuple[NDArray, NDArray]:
     """Geod.inv with numpy broadcasting; returns (azimuth_deg, distance_m) in the broadcast shape."""
@@ -64,6 +75,12 @@ def geodesic_distance_m(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2:
 def geodesic_bearing_rad(lat1: ArrayLike, lon1: ArrayLike, lat2: ArrayLike, lon2: ArrayLike) -> NDArray[np.float64]:
     """Initial bearing from point 1 to point 2, radians clockwise from north in [0, 2 pi)."""
     return np.mod(np.radians(_inv(lat1, lon1, lat2, lon2)[0]), 2 * np.pi)
+
+
+def geodesic_bearing_point(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """:func:`geodesic_bearing_rad` of one pair of points in plain floats."""
+    az, _, _ = _GEOD.inv(float(lon1), float(lat1), float(lon2), float(lat2))
+    return math.radians(az) % (2 * math.pi)
 
 
 def geodesic_point(lat_deg: float, lon_deg: float, bearing_rad: float, distance_m: float) -> tuple[float, float]:

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 _STX_V2 = 0xFD
+_NUMPY_FRAMES_FROM = 64  # frames per batch from which numpy builds the frames (below: bytes, frame by frame)
 _NUMPY_CRC_FROM = 768  # frames per batch from which the column-wise CRC is the faster (about equal at 1,000)
 _HEADER = 10  # STX, len, incompat, compat, seq, sysid, compid, msgid x 3
 _STRUCT_TO_NUMPY = {"B": "u1", "b": "i1", "H": "<u2", "h": "<i2", "I": "<u4", "i": "<i4", "Q": "<u8", "q": "<i8",
@@ -75,6 +76,8 @@ class FrameBatch:
         n = payloads.shape[0]
         if n == 0:
             return b"", np.zeros(0, np.int64)
+        if n < _NUMPY_FRAMES_FROM:  # a sweep of ten: the fixed cost of a dozen array operations dominates
+            return self._encode_few(payloads.tobytes(), n, mav)
         body = payloads.view(np.uint8).reshape(n, self.size)
         # MAVLink 2 strips trailing zero bytes of the payload (keeping at least one)
         nonzero = body != 0
@@ -103,6 +106,22 @@ class FrameBatch:
         mav.seq = int((mav.seq + n) % 256)
         keep = np.arange(width) < (end + 2)[:, None]
         return frames[keep].tobytes(), np.cumsum(end + 2)
+
+
+    def _encode_few(self, rows: bytes, n: int, mav: mavlink.MAVLink) -> tuple[bytes, NDArray[np.int64]]:
+        size, out, ends = self.size, bytearray(), np.empty(n, np.int64)
+        tail = bytes((mav.srcSystem, mav.srcComponent)) + self._msgid.to_bytes(3, "little")
+        extra = bytes((self._crc_extra,))
+        for i in range(n):
+            payload = rows[i * size : (i + 1) * size].rstrip(b"\0") or b"\0"  # MAVLink 2: one byte at least
+            head = bytes((len(payload), 0, 0, (mav.seq + i) % 256)) + tail  # after the STX: what the CRC covers
+            out.append(_STX_V2)
+            out += head
+            out += payload
+            out += mcrf4xx(head + payload + extra, 0xFFFF).to_bytes(2, "little")
+            ends[i] = len(out)
+        mav.seq = (mav.seq + n) % 256
+        return bytes(out), ends
 
 
 def datagrams(blob: bytes, ends: NDArray[np.int64], max_bytes: int = 1400) -> Iterator[bytes]:

@@ -15,9 +15,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 MAVLinkMessage = mavlink.MAVLink_message
 
 #: decoded straight from the datagram (``_fast``): the messages a companion receives by the thousand
+#: (ATTITUDE: the 10 Hz stream that comes with the position; in a datagram after it, it would hand
+#: the rest of the datagram, the lockstep's TIMESYNC included, to pymavlink's parser)
 FAST_IDS = (
     mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE,
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE,
     mavlink.MAVLINK_MSG_ID_HEARTBEAT,
     mavlink.MAVLINK_MSG_ID_TIMESYNC,
 )

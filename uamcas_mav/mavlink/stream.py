@@ -128,6 +128,14 @@ class StreamLink:
         if self.tap is not None:
             self.tap(data)
 
+    def cork(self) -> None:
+        """``UdpLink``'s interface; a byte stream has no datagrams to pack (TCP coalesces writes itself)."""
+
+    def uncork(self) -> None:
+        pass
+
+    holding = False
+
     def send(self, msg: MAVLinkMessage) -> None:
         self.send_bytes(self.codec.encode(msg))
 

@@ -23,6 +23,7 @@ Tap = Callable[[bytes], None]  # sees every frame sent and every good frame rece
 _log = logging.getLogger(__name__)
 RCVBUF_BYTES = 8 << 20  # asked for; Linux caps it at net.core.rmem_max
 MAX_BURST = 500  # datagrams per wake-up: bounds how old the first of a burst is at its step (~20 ms)
+MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: within a path MTU of 1,500
 
 
 class UdpLink:
@@ -32,6 +33,11 @@ class UdpLink:
     ``on_burst`` runs once — so a consumer that steps per burst (the daemon) does one step for a
     flood of 10,000 track updates, not 10,000 (asyncio's datagram transport hands over one
     datagram per loop iteration).
+
+    Writes can be corked: between ``cork()`` and ``uncork()`` the frames sent are held and then
+    go out packed into as few datagrams as ``MAX_DATAGRAM`` allows, in the order they were sent
+    (MAVLink over UDP is a byte stream cut at frame boundaries; every GCS parses several frames
+    a datagram). A lockstep step's telemetry and its TIMESYNC go out as one datagram, not five.
     """
 
     def __init__(self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str) -> None:
@@ -47,6 +53,7 @@ class UdpLink:
         self.systems_seen: set[tuple[int, int]] = set()  # (system, component) heard on this link
         self.tap: Tap | None = None
         self.on_burst: Callable[[], None] | None = None
+        self._corked: list[bytes] | None = None
 
     async def __aenter__(self) -> UdpLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -106,9 +113,44 @@ class UdpLink:
         return None
 
     def send_bytes(self, data: bytes) -> None:
+        """Send whole frames (one, or several packed): at once, or held while corked (then a send
+        that fails is counted in ``send_errors`` when the held frames go out)."""
+        if self._corked is not None:
+            self._corked.append(data)
+        elif not self._write(data):
+            return
+        self.stats["tx"] += 1
+        if self.tap is not None:
+            self.tap(data)
+
+    def cork(self) -> None:
+        if self._corked is None:
+            self._corked = []
+
+    @property
+    def holding(self) -> bool:
+        """Frames were sent since ``cork()``: something goes out at ``uncork()``."""
+        return bool(self._corked)
+
+    def uncork(self) -> None:
+        held, self._corked = self._corked, None
+        if not held:
+            return
+        if len(held) == 1:
+            self._write(held[0])
+            return
+        out = bytearray()
+        for data in held:
+            if out and len(out) + len(data) > MAX_DATAGRAM:
+                self._write(bytes(out))
+                out.clear()
+            out += data
+        self._write(bytes(out))
+
+    def _write(self, data: bytes) -> bool:
         if self._sock is None or self.peer is None:
             self.stats["no_peer"] += 1
-            return
+            return False
         try:
             if self.endpoint.kind == "udpout":
                 self._sock.send(data)  # connected socket
@@ -116,10 +158,9 @@ class UdpLink:
                 self._sock.sendto(data, self.peer)
         except OSError:  # buffer full, or the peer's port closed (ICMP): count, never raise
             self.stats["send_errors"] += 1
-            return
-        self.stats["tx"] += 1
-        if self.tap is not None:
-            self.tap(data)
+            return False
+        self.stats["tx_datagrams"] += 1
+        return True
 
     def send(self, msg: MAVLinkMessage) -> None:
         self.send_bytes(self.codec.encode(msg))
