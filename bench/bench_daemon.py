@@ -216,6 +216,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
         lat = np.array(latencies)
         result.update(
             latency_p50_ms=float(np.percentile(lat, 50)),
+            latency_p90_ms=float(np.percentile(lat, 90)),
             latency_p99_ms=float(np.percentile(lat, 99)),
             latency_max_ms=float(lat.max()),
             rss_max_mb=max(rss),
@@ -280,10 +281,13 @@ def ingest_rate(ap: FakeAutopilot, pid: int, port: int) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trials", type=int, default=20)
+    p.add_argument("--tracks", type=int, nargs="+", default=[10, 1000], help="background track counts")
+    p.add_argument("--no-ingest", action="store_true", help="latency only (ingest runs with the largest count)")
     a = p.parse_args()
     print(machine())
     work = Path(tempfile.mkdtemp(prefix="uamcas-bench-daemon-"))
-    rows = [run(10, a.trials, work, ingest=False), run(1000, a.trials, work, ingest=True)]
+    top = max(a.tracks)
+    rows = [run(n, a.trials, work, ingest=n == top and not a.no_ingest) for n in a.tracks]
     for r in rows:
         print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}))
 

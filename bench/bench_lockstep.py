@@ -6,13 +6,16 @@ crossing L1 1 km apart, as ``bench_campaign.with_intruders``; 0: the route's ref
     .venv/bin/python bench/bench_lockstep.py [--counts 0 1 10 100] [--timeout 600]
 
 Prints the machine, then per count: simulated flight seconds, wall seconds of the whole command
-(start-up included) and their ratio.
+(start-up, the truth file and the metrics included) and their ratio, and the lockstep's own speed
+(simulated seconds over the wall seconds of the SITL's stepping loop, from its log) with the number of
+handshakes.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -53,8 +56,9 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.counts:
             path = scenario_with(n, Path(tmp))
-            out = Path(tmp) / f"r{n}.json"
-            cmd = [sys.executable, "-m", "uamcas_mav", "run", str(path), "--config", "multicopter", "--json", str(out)]
+            out, work = Path(tmp) / f"r{n}.json", Path(tmp) / f"w{n}"
+            cmd = [sys.executable, "-m", "uamcas_mav", "run", str(path), "--config", "multicopter", "--json", str(out),
+                   "--workdir", str(work)]  # fmt: skip
             t = time.perf_counter()
             try:
                 subprocess.run(cmd, cwd=ROOT, check=True, timeout=args.timeout, capture_output=True, text=True)
@@ -66,8 +70,10 @@ def main() -> int:
                 continue
             wall = time.perf_counter() - t
             sim = json.loads(out.read_text())["flight_time_s"]
+            loop = re.search(r"\((\d+) handshakes, (\d+)x real time\)", (work / "sitl.log").read_text())
+            lockstep = f"; the lockstep loop {loop[2]}x ({loop[1]} handshakes)" if loop else ""
             print(f"{n:4d} intruders: {sim:7.1f} sim s in {wall:6.2f} wall s = {sim / wall:5.0f}x real time "
-                  f"(the whole command, start-up included)")  # fmt: skip
+                  f"(the whole command){lockstep}")  # fmt: skip
     return 0
 
 

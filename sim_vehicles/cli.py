@@ -10,7 +10,7 @@ import math
 import signal
 from pathlib import Path
 
-from sim_vehicles.sitl import Sitl
+from sim_vehicles.sitl import Sitl, log_summary
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink.endpoint import parse_endpoint
@@ -102,21 +102,7 @@ def run(args: argparse.Namespace) -> int:
         asyncio.run(_run_until_signal(sitl, args.duration))
     if args.truth is not None:
         sitl.write_truth(args.truth)
-    log = logging.getLogger("sitl")
-    st = sitl.stats
-    log.info(
-        "stopped at t=%.1f s after %d steps (%d handshakes, %.0fx real time), %d overruns",
-        sitl.now_s,
-        st.steps,
-        st.handshakes,
-        sitl.now_s / st.wall_s if st.wall_s > 0 else math.inf,
-        st.overruns,
-    )
-    log.info("decode errors: %s", dict(sitl.ap_codec.errors))
-    for name, link in sitl.links.items():
-        log.info("link %s: %s", name, dict(link.stats))
-    log.info("autopilot: %s; mission: %s", dict(sitl.autopilot.stats), dict(sitl.autopilot.mission.stats))
-    log.info("routing: %s", dict(sitl.stats.routed))
+    log_summary(sitl)
     return 0
 
 

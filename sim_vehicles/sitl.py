@@ -53,6 +53,9 @@ from uamcas_mav.scenario import Scenario
 SYSTEM = 1
 AUTOPILOT_COMPONENT = 1
 SENSOR_COMPONENT = mavlink.MAV_COMP_ID_ADSB
+#: In lockstep the loop yields at every handshake, at least this often between (what else arrived, from
+#: a GCS say, is handled then): a loop iteration per step costs as much as a step's physics
+YIELD_EVERY_STEPS = 10
 _log = logging.getLogger("sitl")
 
 
@@ -137,6 +140,7 @@ class Sitl:
             start = time.monotonic()
             end_tick = round(duration_s / self.dt_s)
             links = list(self.links.values())
+            waited = self.tick
             while self.tick < end_tick:
                 for link in links:
                     link.cork()  # the step's frames, TIMESYNC last, go out packed at the uncork
@@ -156,10 +160,12 @@ class Sitl:
                     break
                 if told:
                     await self._handshake(told)
+                    waited = self.tick
                 if not math.isinf(self.speedup):
                     await self._pace(start)  # in lockstep too: no faster than the speedup (to watch on a GCS)
-                elif not told:
+                elif not told and (not self.lockstep_peers or self.tick - waited >= YIELD_EVERY_STEPS):
                     await asyncio.sleep(0)  # let what arrived be handled
+                    waited = self.tick
             self.stats.wall_s = time.monotonic() - start
 
     async def _pace(self, start: float) -> None:
@@ -192,12 +198,17 @@ class Sitl:
             self.lockstep_peers -= self._awaiting
         self.stats.handshakes += 1
 
+    def truth_rows(self) -> list[dict[str, Any]]:
+        """Ground truth, one row per sensor step, as ``write_truth`` writes it and the metrics read it
+        (never the tracks): the intruders as an (n, 3) array."""
+        return [{"t_s": round(s.t_s, 6), "own": list(s.own), "intruders": s.intruders, "landed": s.landed}
+                for s in self.truth]  # fmt: skip
+
     def write_truth(self, path: Path) -> None:
-        """Ground truth, one JSON line per sensor step (the metrics use this, never the tracks)."""
+        """Ground truth, one JSON line per sensor step."""
         with path.open("w") as fh:
-            for s in self.truth:
-                line = {"t_s": round(s.t_s, 6), "own": s.own, "intruders": s.intruders.tolist(), "landed": s.landed}
-                fh.write(json.dumps(line) + "\n")
+            for row in self.truth_rows():
+                fh.write(json.dumps({**row, "intruders": row["intruders"].tolist()}) + "\n")
 
     def step(self) -> None:
         """One physics step and everything due in it."""
@@ -290,3 +301,21 @@ class Sitl:
             if other is not link:
                 other.send_bytes(raw)
                 self.stats.routed[f"{link.name}->{name}"] += 1
+
+
+def log_summary(sitl: Sitl) -> None:
+    """The run's counters, in the log: steps, handshakes and speed, links, autopilot, routing."""
+    st = sitl.stats
+    _log.info(
+        "stopped at t=%.1f s after %d steps (%d handshakes, %.0fx real time), %d overruns",
+        sitl.now_s,
+        st.steps,
+        st.handshakes,
+        sitl.now_s / st.wall_s if st.wall_s > 0 else math.inf,
+        st.overruns,
+    )
+    _log.info("decode errors: %s", dict(sitl.ap_codec.errors))
+    for name, link in sitl.links.items():
+        _log.info("link %s: %s", name, dict(link.stats))
+    _log.info("autopilot: %s; mission: %s", dict(sitl.autopilot.stats), dict(sitl.autopilot.mission.stats))
+    _log.info("routing: %s", dict(sitl.stats.routed))

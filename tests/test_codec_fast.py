@@ -78,3 +78,25 @@ def test_the_fast_path_takes_the_hot_messages() -> None:
     assert at == sum(map(len, frames)) and [m.ICAO_address for m in good] == list(range(5))
     good, at = codec._fast(frames[0] + b"\x00" + frames[1])  # garbage between: the rest is pymavlink's
     assert at == len(frames[0]) and len(codec.decode(frames[0] + b"\x00" + frames[1])) == 2
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_the_fast_encoder_gives_pymavlinks_frames(data) -> None:
+    """The hot messages without strings and the commands are framed without pymavlink's pack: the same bytes."""
+    fast, slow = Codec(data.draw(u8), data.draw(u8)), Codec(1, 1)
+    slow.fast = False
+    slow.mav.srcSystem, slow.mav.srcComponent = fast.mav.srcSystem, fast.mav.srcComponent
+    fast.mav.seq = slow.mav.seq = data.draw(u8)
+    f32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
+    msgs = st.one_of(
+        st.builds(mavlink.MAVLink_global_position_int_message, u32, i32, i32, i32, i32, i16, i16, i16, u16),
+        st.builds(mavlink.MAVLink_attitude_message, u32, f32, f32, f32, f32, f32, f32),
+        st.builds(mavlink.MAVLink_heartbeat_message, u8, u8, u8, u32, u8, st.just(3)),
+        st.builds(mavlink.MAVLink_timesync_message, st.integers(-(2**63), 2**63 - 1), st.integers(-(2**63), 2**63 - 1)),
+        st.builds(mavlink.MAVLink_command_long_message, u8, u8, u16, u8, *[f32] * 7),
+        st.builds(mavlink.MAVLink_command_int_message, u8, u8, u8, u16, u8, u8, *[f32] * 4, i32, i32, f32),
+    )  # fmt: skip
+    for msg in data.draw(st.lists(msgs, min_size=1, max_size=5)):
+        assert fast.encode(msg) == slow.encode(msg)
+    assert fast.mav.seq == slow.mav.seq

@@ -6,6 +6,8 @@ import dataclasses
 import math
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tests.harness import place, run, start_state
 from tests.test_airborne_table import ROWS, planned_miss
@@ -98,3 +100,27 @@ def test_hover_timeout_ends_in_a_heading_change_away(islands) -> None:
     assert isinstance(turn, TurnTo) and turn.side == "left"  # away from a drone on our right
     assert turn.t_s == ms[0].t_s + timeout
     assert any("hover time-out" in a.reason for r in log.results for a in r.alerts)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.tuples(st.floats(0.0, 1.0), *[st.floats(-1_500, 1_500)] * 2, st.floats(-200, 200),
+                       *[st.floats(-60, 60)] * 3), min_size=1, max_size=30),
+    st.tuples(st.floats(-80, 80), st.floats(-80, 80), st.floats(-5, 5)),
+    st.floats(1.0, 120.0),
+)  # fmt: skip
+def test_a_track_out_of_reach_never_conflicts(tracks, own_vel, horizon_s) -> None:
+    """The conflict check's prefilter is sound: for any ownship velocity within the speed bound, a track
+    it leaves out is one ``conflicts`` does not flag. Each track is placed to pass ``miss`` from the
+    ownship at a time within the horizon, so that many are conflicts, some of them from afar."""
+    from uamcas_mav.core.tactics import conflicts, within_reach
+    from uamcas_mav.islands import load_islands
+
+    env = load_islands().configurations["vectored_thrust"].envelope
+    a = np.array(tracks)
+    own_pos, v = np.array([10.0, -20.0, 300.0]), np.array(own_vel)
+    t_pass, miss, vel = a[:, :1] * horizon_s, a[:, 1:4], a[:, 4:]
+    pos = own_pos + (v - vel) * t_pass + miss  # where it is now, to be at own + miss at t_pass
+    flagged = conflicts(v, own_pos, pos, vel, env, horizon_s)
+    reach = within_reach(pos, vel, own_pos, math.hypot(v[0], v[1]), env, horizon_s)
+    assert not (flagged & ~reach).any()

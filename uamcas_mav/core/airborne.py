@@ -21,7 +21,16 @@ from uamcas_mav.core.direction import Geometry, classify
 from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.core.outputs import Alert, AlertLevel, DivertTo, Manoeuvre, ResumeRoute
 from uamcas_mav.core.phases import Phase, PhaseChange, check_transition
-from uamcas_mav.core.tactics import FALLBACKS, Action, Rule, build, conflicts, predicted_velocity, rule_for
+from uamcas_mav.core.tactics import (
+    FALLBACKS,
+    Action,
+    Rule,
+    build,
+    conflicts,
+    predicted_velocity,
+    rule_for,
+    within_reach,
+)
 from uamcas_mav.core.tracks import TrackTable
 from uamcas_mav.errors import EngineInputError, TimeWentBackwards
 from uamcas_mav.geo.cpa import cpa
@@ -479,18 +488,23 @@ class AirborneEngine:
         out: _Out,
     ) -> None:
         """Request ``action`` unless it steers into another track's warning envelope (SPEC 3.7)."""
-        others = np.arange(self._tracks.size) != i
-        o_pos, o_vel = pos[others], self._tracks.vel[others]
+        horizon = self._params.conflict_horizon_s
+        vel_all = self._tracks.vel
         own_pos = own.position()
+        bound = max(own.ground_speed_m_s, self._cfg.cruise_m_s)  # the fastest candidate's horizontal speed
+        near = within_reach(pos, vel_all, own_pos, bound, env, horizon)
+        near[i] = False
+        o_pos, o_vel = pos[near], vel_all[near]
         chosen: Action | None = None
         best: tuple[float, Action] | None = None
         for candidate in (action, *[a for a in FALLBACKS if a != action]):
             vel = predicted_velocity(candidate, own, self._cfg, self._params)
-            bad = conflicts(vel, own_pos, o_pos, o_vel, env, self._params.conflict_horizon_s)
+            bad = conflicts(vel, own_pos, o_pos, o_vel, env, horizon)
             if not bad.any():
                 chosen = candidate
                 break
-            margin = float(cpa(o_pos - own_pos, o_vel - vel, self._params.conflict_horizon_s).distance_m.min())
+            others = np.arange(self._tracks.size) != i  # the margin is judged against all of them
+            margin = float(cpa(pos[others] - own_pos, vel_all[others] - vel, horizon).distance_m.min())
             if best is None or margin > best[0]:
                 best = (margin, candidate)
         if chosen is None:

@@ -84,6 +84,22 @@ def predicted_velocity(
     return np.array([speed * math.sin(course), speed * math.cos(course), 0.0])
 
 
+def within_reach(
+    track_pos: NDArray[np.float64],
+    track_vel: NDArray[np.float64],
+    own_pos: NDArray[np.float64],
+    own_speed_bound_m_s: float,
+    envelope: Envelope,
+    horizon_s: float,
+) -> NDArray[np.bool_]:
+    """The tracks ``conflicts`` could flag for any ownship velocity of at most ``own_speed_bound_m_s``
+    horizontally: at the CPA the horizontal distance is at least today's less the closing speed's bound
+    times the horizon. The rest need no CPA (1,000 tracks 20 km off: the check costs a handful)."""
+    closing = np.hypot(track_vel[:, 0], track_vel[:, 1]) + own_speed_bound_m_s
+    horizontal = np.hypot(track_pos[:, 0] - own_pos[0], track_pos[:, 1] - own_pos[1])
+    return horizontal <= closing * horizon_s + envelope.warning_m + 1.0  # 1 m for rounding
+
+
 def conflicts(
     vel: NDArray[np.float64],
     own_pos: NDArray[np.float64],

@@ -455,9 +455,14 @@ class Daemon:
         if not math.isfinite(own.t_s) or own.t_s > now_s:
             return
         result = self.engine.step(now_s, own, batch)
+        commanded = [m for m in result.manoeuvres if self._may_command(m)]
+        for m in commanded:  # the commands first: they are what is urgent
+            self._command(m, now_s)
+        self._flush_free()  # free-running: they leave now, before anything is logged or announced
         self._report_phases(result)
-        for m in result.manoeuvres:  # the commands before the announcements: they are what is urgent
-            self._fly(m, now_s)
+        for m in result.manoeuvres:
+            if m not in commanded:
+                self._fly(m, now_s)  # what is only recorded: Continue, or advice while not in command
         self._announce(result, now_s)
         self._divert_landing(now_s)
         self._periodic(now_s, result)
@@ -652,6 +657,11 @@ class Daemon:
         elif done == "downloaded":
             self._event(self._now(), self.engine.phase.value, "mission read", None, f"{len(self.missions.items)} items")
 
+    def _may_command(self, m: Manoeuvre) -> bool:
+        """A manoeuvre ``_fly`` would turn into commands (the rest it only records)."""
+        may = self.authority is not None and self.authority.may_command
+        return may and self.flight.in_charge and not isinstance(m, Continue)
+
     def _fly(self, m: Manoeuvre, now_s: float) -> None:
         label = m.describe()
         phase = self.engine.phase.value
@@ -673,9 +683,13 @@ class Daemon:
                                      "track": m.track_id, "requested_t_s": now_s},
             )  # fmt: skip
             return
+        self._command(m, now_s)
+
+    def _command(self, m: Manoeuvre, now_s: float) -> None:
+        assert self.handler is not None and self.authority is not None
         commands = self.handler.commands(m, self.own)
         self.authority.requested(commands)
-        for msg in self.confirm.submit(label, commands, self._timer(), m.track_id, m, now_s):
+        for msg in self.confirm.submit(m.describe(), commands, self._timer(), m.track_id, m, now_s):
             self._send(msg)
         self._last_setpoint_s = now_s
 
@@ -706,8 +720,7 @@ class Daemon:
         d = self._diverting
         if d is None or self._landing_commanded or self.handler is None or self.confirm.busy:
             return
-        lat, lon, _ = self.frame.to_geodetic(self.own.x_m, self.own.y_m, self.own.z_m)
-        if float(geodesic_distance_m(lat, lon, d.lat_deg, d.lon_deg)) < ARRIVED_M:
+        if float(geodesic_distance_m(self.own.lat_deg, self.own.lon_deg, d.lat_deg, d.lon_deg)) < ARRIVED_M:
             self._landing_commanded = True
             commands = self.handler.land_here()
             assert self.authority is not None
@@ -763,7 +776,7 @@ class Daemon:
         if self.mqtt is not None and now_s - self._last_state_s >= 1.0:
             self._last_state_s = now_s
             o = self.own
-            lat, lon, alt = (float(v) for v in self.frame.to_geodetic(o.x_m, o.y_m, o.z_m))
+            lat, lon, alt = self.frame.point_to_geodetic(o.x_m, o.y_m, o.z_m)
             self._publish(
                 "state", now_s, {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "ve_m_s": o.ve, "vn_m_s": o.vn,
                                  "vu_m_s": o.vu, "mode": self.handler.mode_name(o.mode), "armed": o.armed,

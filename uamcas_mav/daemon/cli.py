@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import logging
 import signal
@@ -75,6 +76,11 @@ def run(args: argparse.Namespace) -> int:
         vehicle_id=args.vehicle_id,
         traffic=parse_endpoint(args.traffic) if args.traffic else None,
     )
+
+    # What start-up built (islands, pymavlink's dialect, pyproj) lives as long as the process: out of the
+    # collector's sight, a full collection no longer walks it between a track report and its command.
+    gc.collect()
+    gc.freeze()
 
     async def main() -> None:
         task = asyncio.create_task(daemon.run(), name="daemon")

@@ -85,7 +85,7 @@ def geodesic_bearing_point(lat1: float, lon1: float, lat2: float, lon2: float) -
 
 def geodesic_point(lat_deg: float, lon_deg: float, bearing_rad: float, distance_m: float) -> tuple[float, float]:
     """The point reached from (lat, lon) along a geodesic: (lat_deg, lon_deg)."""
-    lon, lat, _ = _GEOD.fwd(lon_deg, lat_deg, np.degrees(bearing_rad), distance_m)
+    lon, lat, _ = _GEOD.fwd(float(lon_deg), float(lat_deg), math.degrees(bearing_rad), float(distance_m))
     return float(lat), float(lon)
 
 

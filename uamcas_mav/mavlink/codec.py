@@ -30,7 +30,7 @@ class _FastType:
     """What decoding one message type needs, looked up once: its class, CRC_EXTRA, payload unpacker,
     the order from wire to constructor arguments, which of those are strings."""
 
-    __slots__ = ("cls", "crc_extra", "order", "size", "strings", "unpack")
+    __slots__ = ("cls", "crc_extra", "fields", "msgid", "order", "pack", "size", "strings", "template", "unpack")
 
     def __init__(self, cls: type[MAVLinkMessage]) -> None:
         wire = cls.unpacker.unpack(bytes(cls.unpacker.size))
@@ -41,9 +41,34 @@ class _FastType:
         self.size = cls.unpacker.size
         self.order = tuple(cls.orders)
         self.strings = tuple(i for i, j in enumerate(self.order) if isinstance(wire[j], bytes))
+        self.pack = cls.unpacker.pack
+        self.fields = tuple(cls.ordered_fieldnames)  # wire order
+        self.msgid = cls.id.to_bytes(3, "little")
+        # Without strings a constructor only stores its arguments: a decoded message is then a copy of
+        # the attributes of one built once, with the fields set from the wire (no constructor call).
+        self.template = None if self.strings else dict(cls(*(wire[j] for j in self.order)).__dict__)
+
+    def frame(self, msg: MAVLinkMessage, tx: mavlink.MAVLink) -> bytes:
+        """pymavlink's unsigned MAVLink 2 ``pack`` of a message without string fields, without its
+        header objects and its CRC in Python (the SITL and the lockstep's answers encode a few a step)."""
+        payload = self.pack(*[getattr(msg, f) for f in self.fields]).rstrip(b"\0") or b"\0"
+        head = bytes((len(payload), 0, 0, tx.seq, tx.srcSystem, tx.srcComponent)) + self.msgid
+        crc = mcrf4xx(head + payload + self.crc_extra, 0xFFFF)
+        return b"\xfd" + head + payload + crc.to_bytes(2, "little")
 
 
 _FAST = {i: _FastType(mavlink.mavlink_map[i]) for i in FAST_IDS}
+#: encoded without pymavlink's ``pack`` (``_FastType.frame``): the hot ones and the daemon's commands,
+#: whose encoding sits between a decision and its DO_SET_MODE on the wire
+_ENCODE_FAST = {
+    **{i: t for i, t in _FAST.items() if not t.strings},
+    **{
+        i: _FastType(mavlink.mavlink_map[i])
+        for i in (mavlink.MAVLINK_MSG_ID_COMMAND_LONG, mavlink.MAVLINK_MSG_ID_COMMAND_INT)
+    },
+}
+_Header = mavlink.MAVLink_header
+_new = object.__new__
 _ZEROS = tuple(bytes(k) for k in range(256))  # the zero bytes a stripped payload is padded back with
 
 
@@ -71,8 +96,13 @@ class Codec:
         return self._tx.srcComponent
 
     def encode(self, msg: MAVLinkMessage) -> bytes:
-        buf = bytes(msg.pack(self._tx))
-        self._tx.seq = (self._tx.seq + 1) % 256
+        tx = self._tx
+        ft = _ENCODE_FAST.get(msg.id)
+        if ft is None or tx.signing.sign_outgoing or type(msg) is not ft.cls or not self.fast:
+            buf = bytes(msg.pack(tx))
+        else:
+            buf = ft.frame(msg, tx)
+        tx.seq = (tx.seq + 1) % 256
         return buf
 
     def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
@@ -109,16 +139,20 @@ class Codec:
                 break
             payload = data[at + 10 : end - 2]
             wire = ft.unpack(payload + _ZEROS[ft.size - mlen] if mlen < ft.size else payload[: ft.size])
-            args = [wire[j] for j in ft.order]
-            for i in ft.strings:
-                args[i] = args[i].rstrip(b"\x00")
-            m = ft.cls(*args)
             msgbuf = bytearray(data) if at == 0 and end == n else bytearray(data[at:end])
-            m._msgbuf = msgbuf
-            m._payload = msgbuf[6:-2]
-            m._crc = crc
-            h = m._header  # the constructor's MAVLink_header(msgId): filled in, not built a second time
-            h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent = data[at + 3], mlen, *data[at + 4 : at + 7]
+            header = _Header(ft.cls.id, 0, data[at + 3], mlen, *data[at + 4 : at + 7])
+            if ft.template is not None:
+                m = _new(ft.cls)
+                d = m.__dict__
+                d.update(ft.template)
+                d.update(zip(ft.fields, wire, strict=True))
+                d["_header"], d["_msgbuf"], d["_payload"], d["_crc"] = header, msgbuf, msgbuf[6:-2], crc
+            else:
+                args = [wire[j] for j in ft.order]
+                for i in ft.strings:
+                    args[i] = args[i].rstrip(b"\x00")
+                m = ft.cls(*args)
+                m._header, m._msgbuf, m._payload, m._crc = header, msgbuf, msgbuf[6:-2], crc
             out.append(m)
             at = end
         return out, at

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
+import logging
 import math
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,11 +27,13 @@ import numpy as np
 
 from sim_vehicles.lockstep import MissionStarter
 from sim_vehicles.placement import reference_track
+from sim_vehicles.sitl import Sitl, log_summary
 from uamcas_mav.daemon.app import LISTENING
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.scenario import Scenario, load_scenario
 from uamcas_mav.tools.fasttime import energy_kwh
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
@@ -53,6 +58,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="over MAVLink (SITL + daemon, lockstep) or in process (the decision core driven directly)",
     )
     p.add_argument("--json", type=Path, default=None, help="write the result here")
+    p.add_argument(
+        "--workdir",
+        type=Path,
+        default=None,
+        help="--mode mavlink: keep the run's files here (sitl.log with the lockstep's speed, daemon.log, the "
+        "daemon's events, stats and .tlog, truth.jsonl); default: a new temporary folder",
+    )
     p.add_argument("--mqtt", default=None, metavar="URL", help="the daemon publishes its events to this broker")
     p.add_argument(
         "--stack",
@@ -102,62 +114,56 @@ def fly(
     work.mkdir(parents=True, exist_ok=True)
     truth, events = work / "truth.jsonl", work / "daemon" / "events.jsonl"
     port = free_udp_port()
-    sitl_args = [
-        "sitl",
-        "--scenario",
-        str(scenario_path),
-        "--config",
-        configuration,
-        "--seed",
-        str(seed),
-        "--cas",
-        f"udpout:127.0.0.1:{port}",
-        *(["--gcs", gcs] if gcs else ["--no-link", "gcs"]),
-        "--no-link",
-        "api",
-        "--lockstep",
-        "--speedup",
-        str(speedup),
-        "--until-landed",
-        "--duration",
-        str(scenario.departure_s + 1200.0 + MAX_FLIGHT_S),
-        "--truth",
-        str(truth),
-        "--dt",
-        str(SITL_DT_S),
-        *(["--islands", str(islands_dir)] if islands_dir else []),
-    ]
-    if cas:
-        daemon = _start(
-            [
-                "daemon",
-                "--master",
-                f"udpin:127.0.0.1:{port}",
-                "--config",
-                configuration,
-                "--depart-at",
-                str(scenario.departure_s),
-                "--routes",
-                _routes(scenario),
-                "--log-dir",
-                str(events.parent),
-                "--lockstep",
-                *(["--mqtt", mqtt] if mqtt else []),
-                *(["--islands", str(islands_dir)] if islands_dir else []),
-            ],
-            work / "daemon.log",
-        )
-        try:
-            _wait_listening(work / "daemon.log", daemon)
-            sitl = _start(sitl_args, work / "sitl.log")
-            sitl.wait()
-        finally:
-            stop(daemon)
-    else:
-        asyncio.run(_fly_without_cas(islands, scenario, port, sitl_args, work))
-    samples = [json.loads(line) for line in truth.read_text().splitlines()]
+    links = {"cas": parse_endpoint(f"udpout:127.0.0.1:{port}")}
+    if gcs:
+        links["gcs"] = parse_endpoint(gcs)
+    duration_s = scenario.departure_s + 1200.0 + MAX_FLIGHT_S
+    with _logging_to(work / "sitl.log", "sitl"):
+        if cas:
+            daemon = _start(
+                [
+                    "daemon",
+                    "--master",
+                    f"udpin:127.0.0.1:{port}",
+                    "--config",
+                    configuration,
+                    "--depart-at",
+                    str(scenario.departure_s),
+                    "--routes",
+                    _routes(scenario),
+                    "--log-dir",
+                    str(events.parent),
+                    "--lockstep",
+                    *(["--mqtt", mqtt] if mqtt else []),
+                    *(["--islands", str(islands_dir)] if islands_dir else []),
+                ],
+                work / "daemon.log",
+            )
+            try:
+                sitl = _sitl(islands, scenario, configuration, seed, links, speedup)  # while the daemon starts
+                _wait_listening(work / "daemon.log", daemon)
+                asyncio.run(sitl.run(duration_s))
+            finally:
+                stop(daemon)
+        else:
+            sitl = _sitl(islands, scenario, configuration, seed, links, speedup)
+            asyncio.run(_fly_without_cas(islands, scenario, port, sitl, duration_s))
+        log_summary(sitl)
+    sitl.write_truth(truth)
+    samples = sitl.truth_rows()
     ev = [json.loads(line) for line in events.read_text().splitlines()] if events.exists() else []
     return metrics(islands, scenario, configuration, cas, seed, samples, ev)
+
+
+def _sitl(
+    islands: Islands, scenario: Scenario, configuration: str, seed: int, links: dict[str, Endpoint], speedup: float
+) -> Sitl:
+    """The SITL runs in this process (the daemon in its own): no second start-up, and the truth is
+    measured from memory rather than read back from the file it is also written to."""
+    sitl = Sitl(islands, scenario, configuration, seed=seed, links=links, speedup=speedup or math.inf,
+                dt_s=SITL_DT_S, lockstep_peers=("cas",))  # fmt: skip
+    sitl.until_landed = True
+    return sitl
 
 
 def _routes(scenario: Scenario) -> str:
@@ -176,12 +182,26 @@ def _wait_listening(log: Path, proc: subprocess.Popen, timeout_s: float = 30.0) 
     raise RuntimeError(f"the daemon did not come up within {timeout_s} s; see {log}")
 
 
-async def _fly_without_cas(islands: Islands, scenario: Scenario, port: int, sitl_args: list[str], work: Path) -> None:
+async def _fly_without_cas(islands: Islands, scenario: Scenario, port: int, sitl: Sitl, duration_s: float) -> None:
     starter = MissionStarter(islands, scenario.route, f"udpin:127.0.0.1:{port}", start_at_s=scenario.departure_s)
     async with starter.companion:
-        sitl = _start(sitl_args, work / "sitl.log")
-        while sitl.poll() is None:
-            await asyncio.sleep(0.05)
+        await sitl.run(duration_s)
+
+
+@contextlib.contextmanager
+def _logging_to(path: Path, name: str) -> Iterator[None]:
+    """The in-process SITL's log in the run's folder, as ``uamcas sitl`` would have written it."""
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    log = logging.getLogger(name)
+    level, log.level = log.level, logging.INFO
+    log.addHandler(handler)
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(level)
+        handler.close()
 
 
 def metrics(
@@ -312,7 +332,8 @@ def main(args: argparse.Namespace) -> int:
                               gcs_start=args.gcs_start, seed=args.seed, speedup=args.speedup,
                               reference_s=args.reference_s, traffic=args.traffic)  # fmt: skip
     else:
-        result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt)
+        result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt,
+                     workdir=args.workdir)  # fmt: skip
     text = json.dumps(result, indent=2)
     if args.json is not None:
         args.json.write_text(text + "\n")

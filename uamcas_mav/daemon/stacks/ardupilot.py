@@ -94,7 +94,7 @@ class ArduPilotHandler:
         return [self._mode(self.guided), reposition(self.mav, self.target, lat, lon, alt)]
 
     def commands(self, m: Manoeuvre, own: OwnTracker) -> list[Command]:
-        lat, lon, alt = (float(v) for v in self.frame.to_geodetic(own.x_m, own.y_m, own.z_m))
+        lat, lon, alt = self.frame.point_to_geodetic(own.x_m, own.y_m, own.z_m)
         if isinstance(m, Continue):
             return []
         previous, self._path = self._path, None
@@ -102,7 +102,7 @@ class ArduPilotHandler:
             self._path = path_for(own, m, previous)
             x, y = self._path.target_xy(own.x_m, own.y_m)
             self._path_sent = (x, y, alt)
-            tlat, tlon, _ = self.frame.to_geodetic(x, y, 0.0)
+            tlat, tlon, _ = self.frame.point_to_geodetic(x, y, 0.0)
             return self._goto(float(tlat), float(tlon), alt)
         if isinstance(m, Hover):
             return self._goto(*stopping_point(lat, lon, own, self.decel_m_s2), alt)
@@ -136,7 +136,7 @@ class ArduPilotHandler:
         if math.hypot(x - self._path_sent[0], y - self._path_sent[1]) < 0.25 * sent_m:
             return []  # the target sent is still far enough ahead and close to where it should be
         self._path_sent = (x, y, self._path_sent[2])
-        lat, lon, _ = self.frame.to_geodetic(x, y, 0.0)
+        lat, lon, _ = self.frame.point_to_geodetic(x, y, 0.0)
         return [reposition(self.mav, self.target, float(lat), float(lon), self._path_sent[2]).msg]
 
 

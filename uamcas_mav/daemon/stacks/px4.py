@@ -107,7 +107,7 @@ class Px4Handler:
         return [first, self._mode(OFFBOARD)]
 
     def commands(self, m: Manoeuvre, own: OwnTracker) -> list[Command]:
-        lat, lon, alt = (float(v) for v in self.frame.to_geodetic(own.x_m, own.y_m, own.z_m))
+        lat, lon, alt = self.frame.point_to_geodetic(own.x_m, own.y_m, own.z_m)
         yaw = own.heading_rad
         if isinstance(m, Continue):
             return []
@@ -120,7 +120,7 @@ class Px4Handler:
             return self._goto(*geodesic_point(lat, lon, m.course_rad, TURN_LEG_M), alt, m.course_rad)
         if isinstance(m, ParallelOffset):
             self._path = path_for(own, m, previous)
-            tlat, tlon, _ = self.frame.to_geodetic(*self._path.target_xy(own.x_m, own.y_m), 0.0)
+            tlat, tlon, _ = self.frame.point_to_geodetic(*self._path.target_xy(own.x_m, own.y_m), 0.0)
             return self._goto(float(tlat), float(tlon), alt, self._path.course_rad)
         if isinstance(m, DivertTo):
             return self._goto(m.lat_deg, m.lon_deg, alt, yaw)
@@ -141,6 +141,6 @@ class Px4Handler:
         if self._setpoint is None:
             return []
         if self._path is not None and math.isfinite(own.x_m):
-            lat, lon, _ = self.frame.to_geodetic(*self._path.target_xy(own.x_m, own.y_m), 0.0)
+            lat, lon, _ = self.frame.point_to_geodetic(*self._path.target_xy(own.x_m, own.y_m), 0.0)
             self._setpoint = (float(lat), float(lon), *self._setpoint[2:])
         return [self._target_msg()]
