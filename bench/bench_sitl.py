@@ -73,7 +73,9 @@ def full_step(islands, n: int, steps: int = 400) -> float:
 
 async def lockstep(islands, duration_s: float = 1400.0, timeout_s: float = 240.0) -> tuple[float, float, int]:
     port = free_udp_port()
-    bench = MissionStarter(islands, "route1", f"udpin:127.0.0.1:{port}", start_at_s=0.05)
+    # the daemon's 10 Hz streams, so that the companion is consulted as often as the daemon is
+    hz = {mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0, mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0}
+    bench = MissionStarter(islands, "route1", f"udpin:127.0.0.1:{port}", start_at_s=0.05, streams_hz=hz)
     async with bench.companion:
         proc = subprocess.Popen(
             [
@@ -123,7 +125,7 @@ def main() -> None:
     sim, wall, steps = asyncio.run(lockstep(islands))
     print(
         f"lockstep over UDP: {sim:.0f} sim s in {wall:.2f} wall s = {sim / wall:.0f}x real time "
-        f"({steps} steps acknowledged)"
+        f"({steps} handshakes: the companion asks for the daemon's 10 Hz streams)"
     )
 
 

@@ -72,14 +72,26 @@ class MissionStarter:
     """A companion that uploads a route as a mission at the first step, arms and starts it, then only
     acknowledges steps: the flight without UAM-CAS (``uamcas run --no-cas``) and the benchmarks."""
 
-    def __init__(self, islands: Islands, route: str, url: str, start_at_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        islands: Islands,
+        route: str,
+        url: str,
+        start_at_s: float = 0.0,
+        streams_hz: dict[int, float] | None = None,
+    ) -> None:
         self.items = stack_mission(route_mission(islands.geography, route), "ardupilot")  # item 0: home
         self.start_at_s = start_at_s
+        self.streams_hz = streams_hz or {}  # asked for at the first step (SET_MESSAGE_INTERVAL), as the daemon does
         self.sent_count = False
         self.started = False
         self.companion = EchoCompanion(url, on_step=self.on_step, on_message=self.on_message)
 
     def on_step(self, t: float, link: UdpLink) -> None:
+        if self.companion.steps == 0:
+            for msg_id, hz in self.streams_hz.items():
+                link.send(link.codec.mav.command_long_encode(
+                    1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0))  # fmt: skip
         if t >= self.start_at_s and not self.sent_count:
             self.sent_count = True
             link.send(link.codec.mav.mission_count_encode(1, 1, len(self.items), 0))
