@@ -18,6 +18,8 @@ from fastcrc.crc16 import mcrf4xx
 from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from uamcas_mav.mavlink.codec import frame_v2
+
 _STX_V2 = 0xFD
 _NUMPY_FRAMES_FROM = 64  # frames per batch from which numpy builds the frames (below: bytes, frame by frame)
 _NUMPY_CRC_FROM = 768  # frames per batch from which the column-wise CRC is the faster (about equal at 1,000)
@@ -109,19 +111,11 @@ class FrameBatch:
 
 
     def _encode_few(self, rows: bytes, n: int, mav: mavlink.MAVLink) -> tuple[bytes, NDArray[np.int64]]:
-        size, out, ends = self.size, bytearray(), np.empty(n, np.int64)
-        tail = bytes((mav.srcSystem, mav.srcComponent)) + self._msgid.to_bytes(3, "little")
-        extra = bytes((self._crc_extra,))
-        for i in range(n):
-            payload = rows[i * size : (i + 1) * size].rstrip(b"\0") or b"\0"  # MAVLink 2: one byte at least
-            head = bytes((len(payload), 0, 0, (mav.seq + i) % 256)) + tail  # after the STX: what the CRC covers
-            out.append(_STX_V2)
-            out += head
-            out += payload
-            out += mcrf4xx(head + payload + extra, 0xFFFF).to_bytes(2, "little")
-            ends[i] = len(out)
+        size, msgid, extra = self.size, self._msgid.to_bytes(3, "little"), bytes((self._crc_extra,))
+        frames = [frame_v2(rows[i * size : (i + 1) * size], (mav.seq + i) % 256, mav.srcSystem, mav.srcComponent,
+                           msgid, extra) for i in range(n)]  # fmt: skip
         mav.seq = (mav.seq + n) % 256
-        return bytes(out), ends
+        return b"".join(frames), np.cumsum([len(f) for f in frames])
 
 
 def datagrams(blob: bytes, ends: NDArray[np.int64], max_bytes: int = 1400) -> Iterator[bytes]:

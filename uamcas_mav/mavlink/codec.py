@@ -51,10 +51,16 @@ class _FastType:
     def frame(self, msg: MAVLinkMessage, tx: mavlink.MAVLink) -> bytes:
         """pymavlink's unsigned MAVLink 2 ``pack`` of a message without string fields, without its
         header objects and its CRC in Python (the SITL and the lockstep's answers encode a few a step)."""
-        payload = self.pack(*[getattr(msg, f) for f in self.fields]).rstrip(b"\0") or b"\0"
-        head = bytes((len(payload), 0, 0, tx.seq, tx.srcSystem, tx.srcComponent)) + self.msgid
-        crc = mcrf4xx(head + payload + self.crc_extra, 0xFFFF)
-        return b"\xfd" + head + payload + crc.to_bytes(2, "little")
+        payload = self.pack(*[getattr(msg, f) for f in self.fields])
+        return frame_v2(payload, tx.seq, tx.srcSystem, tx.srcComponent, self.msgid, self.crc_extra)
+
+
+def frame_v2(payload: bytes, seq: int, system: int, component: int, msgid: bytes, crc_extra: bytes) -> bytes:
+    """One unsigned MAVLink 2 frame, as pymavlink packs it: trailing zeros of the payload stripped (one
+    byte kept), the X.25 CRC over the header after the start byte, the payload and CRC_EXTRA."""
+    payload = payload.rstrip(b"\0") or b"\0"
+    head = bytes((len(payload), 0, 0, seq, system, component)) + msgid
+    return b"\xfd" + head + payload + mcrf4xx(head + payload + crc_extra, 0xFFFF).to_bytes(2, "little")
 
 
 _FAST = {i: _FastType(mavlink.mavlink_map[i]) for i in FAST_IDS}
