@@ -13,12 +13,12 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.outputs import DivertTo, Hover, ResumeRoute, TurnTo
-from uamcas_mav.daemon.authority import Authority
+from uamcas_mav.daemon.authority import STALE_HEARTBEATS, Authority
 from uamcas_mav.daemon.confirm import MAX_ATTEMPTS, CommandTracker
 from uamcas_mav.daemon.inputs import OwnTracker
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.stacks import ArduPilotHandler, Px4Handler, handler_for
-from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD
+from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD, px4_mode
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mavlink.link import open_link
@@ -111,6 +111,30 @@ def test_authority_hands_over_on_a_foreign_mode(islands) -> None:
     back = a.observe(3, airborne=True)
     assert back is not None and back.commanding and a.may_command
     assert a.observe(19, airborne=True).reason.startswith("autopilot flies its own avoidance (AVOID_ADSB)")
+
+
+def test_authority_waits_out_heartbeats_sent_before_a_confirmed_switch(islands) -> None:
+    """PX4 ACKs DO_SET_MODE before its HEARTBEAT shows the new mode: one HEARTBEAT in MISSION arrives
+    after the ACK of OFFBOARD. It is not the pilot; the old mode persisting after it is."""
+    h = Px4Handler(Codec(1, 196).mav, islands.geography.frame)
+    for late in range(STALE_HEARTBEATS + 2):
+        a = Authority(h)
+        assert a.observe(MISSION, airborne=True) is None
+        a.executed(OFFBOARD)
+        took = [a.observe(MISSION, airborne=True) for _ in range(late)]
+        if late <= STALE_HEARTBEATS:
+            assert took == [None] * late and a.may_command
+            assert a.observe(OFFBOARD, airborne=True) is None and a.may_command
+            back = a.observe(MISSION, airborne=True)  # once OFFBOARD showed, MISSION again is someone's switch
+        else:
+            back = took[-1]  # still MISSION after every HEARTBEAT that can be in flight: switched back
+            assert took[:-1] == [None] * STALE_HEARTBEATS
+        assert back is not None and not back.commanding and "MISSION" in back.reason and not a.may_command
+    a = Authority(h)
+    a.observe(MISSION, airborne=True)
+    a.executed(OFFBOARD)
+    assert a.observe(MISSION, airborne=True) is None and a.may_command  # the PX4 SIH case
+    assert a.observe(px4_mode(mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL), airborne=True) is not None  # never stale
 
 
 def test_link_watch() -> None:

@@ -5,6 +5,13 @@ manoeuvre. A mode the daemon did not set — the pilot's or a GCS's switch, an a
 failsafe, ArduPilot's own AVOID_ADSB — means someone else has taken the vehicle: the daemon stops
 commanding and says so, and keeps alerting. It takes up commanding again only once the vehicle
 is back in AUTO. Sans-IO: fed the HEARTBEAT's mode and the confirmed commands.
+
+A switch's COMMAND_ACK can overtake the HEARTBEATs that still show the mode before it: PX4 answers
+DO_SET_MODE before its next vehicle status, so one HEARTBEAT in MISSION arrives after the ACK of
+the switch to OFFBOARD (seen on PX4 SIH: taken for the pilot's switch, the daemon stopped its
+setpoints and PX4 fell back to POSCTL). Up to ``STALE_HEARTBEATS`` HEARTBEATs in the mode the
+vehicle was in when the command was confirmed are taken as sent before the switch, until the new
+mode shows; a vehicle still in the old mode after them has been switched back by someone else.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.daemon.stacks.base import Command, StackHandler
 
 M = mavlink
+STALE_HEARTBEATS = 2  # HEARTBEATs in the mode before a confirmed switch, still in flight behind its ACK
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,9 @@ class Authority:
         self.hands_off = False
         self.reason = ""
         self.pending_modes: set[int] = set()
+        self.mode: int | None = None  # the last HEARTBEAT's
+        self._before: int | None = None  # the mode a confirmed switch left, while it may still show
+        self._before_left = 0
 
     @property
     def may_command(self) -> bool:
@@ -50,8 +61,19 @@ class Authority:
         if mode is not None:
             self.expected_mode = None if mode == self.handler.auto else mode
             self.pending_modes = set()  # from now on a switch to any other mode is someone else's
+            if self.mode != mode:
+                self._before, self._before_left = self.mode, STALE_HEARTBEATS
 
     def observe(self, mode: int, airborne: bool) -> Handover | None:
+        self.mode = mode
+        if self._before is not None and (mode != self._before or self._before_left == 0):
+            self._before = None  # the switch showed, or someone else's mode did, or it never came
+        if self._before is not None:
+            self._before_left -= 1
+            return None
+        return self._judge(mode, airborne)
+
+    def _judge(self, mode: int, airborne: bool) -> Handover | None:
         h = self.handler
         if not airborne:
             self.expected_mode = None
