@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.statustext import reassemble
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 
 __all__ = ["free_udp_port"]
@@ -130,7 +131,16 @@ def log_has(log: Path, text: str) -> bool:
 
 
 def statustexts(proxy: UdpProxy) -> list[tuple[int, str]]:
-    return [(m.severity, m.text) for m in proxy.sent("STATUSTEXT")]
+    """Every STATUSTEXT message, long ones put together from their chunks as a GCS does."""
+    out, parts = [], {}
+    for m in proxy.sent("STATUSTEXT"):
+        if m.id == 0:
+            out.append((m.severity, m.text))
+            continue
+        parts.setdefault(m.id, []).append((m.chunk_seq, m.text.encode()))
+        if len(m.text.encode()) < 50:  # the last chunk
+            out.append((m.severity, reassemble(parts.pop(m.id))))
+    return out
 
 
 def commands(proxy: UdpProxy, command: int) -> list[Any]:

@@ -4,6 +4,7 @@ mode the autopilot refuses, a pilot taking over, a daemon restart mid-flight; an
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import subprocess
@@ -228,3 +229,25 @@ def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
     assert done[0].startswith("TurnTo") and done[-1] == "ResumeRoute", done
     assert "DepartOnRoute" not in " ".join(actions)  # it did not try to start the flight again
     assert log_has(tmp_path / "sitl.log", "stopped at")
+
+
+def test_the_daemon_says_what_it_waits_for_within_5_s(tmp_path) -> None:
+    """Started with nothing on its port and no departure: it says both, not a silent wait."""
+    log = tmp_path / "daemon.log"
+    t0 = time.monotonic()
+    with process(daemon_args(free_udp_port(), "multicopter", tmp_path / "logs"), log):
+        wait_for(lambda: log_has(log, "no autopilot HEARTBEAT on udpin:127.0.0.1"), 10.0, "the no-autopilot line")
+        assert time.monotonic() - t0 < 6.0  # within 5 s of its start (the interpreter starting: ~1 s more)
+        assert log_has(log, "no departure set") and log_has(log, "pass --depart-at S")
+
+
+def test_json_log_lines(tmp_path) -> None:
+    """--log-format json: every line one JSON object with its time, level, logger and message."""
+    log = tmp_path / "daemon.log"
+    with process([*daemon_args(free_udp_port(), "multicopter", tmp_path / "logs"), "--log-format", "json"], log):
+        wait_for(lambda: log_has(log, "no autopilot HEARTBEAT"), 10.0, "the no-autopilot line")
+    lines = [json.loads(line) for line in log.read_text().splitlines()]
+    assert {"t", "level", "logger", "msg"} <= set(lines[0])
+    assert any(x["msg"].startswith("listening on") and x["level"] == "INFO" for x in lines)
+    assert any("no autopilot HEARTBEAT" in x["msg"] and x["level"] == "WARNING" for x in lines)
+    assert lines[-1]["msg"].startswith("stopped: ")  # SIGTERM: a clean stop with its counters

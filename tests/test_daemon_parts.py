@@ -9,10 +9,13 @@ import os
 import tty
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.outputs import DivertTo, Hover, ResumeRoute, TurnTo
+from uamcas_mav.daemon.app import Daemon
 from uamcas_mav.daemon.authority import STALE_HEARTBEATS, Authority
 from uamcas_mav.daemon.confirm import MAX_ATTEMPTS, CommandTracker
 from uamcas_mav.daemon.inputs import OwnTracker
@@ -22,6 +25,7 @@ from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD, px4_mode
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mavlink.link import open_link
+from uamcas_mav.mavlink.statustext import reassemble, statustext_chunks
 
 M = mavlink
 
@@ -219,3 +223,35 @@ def test_ardupilot_resume_never_sends_the_vehicle_back_to_the_take_off(islands, 
         assert [roundtrip(c.msg).command for c in h.commands(ResumeRoute(0.0, None, "clear"), own)] == [
             M.MAV_CMD_DO_SET_MODE
         ]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(max_size=400))
+def test_a_long_statustext_goes_out_in_chunks_that_put_it_back_together(text) -> None:
+    """Up to 50 bytes: one STATUSTEXT; longer: chunks of at most 50 bytes cut between characters, the
+    last shorter than 50 (an empty one after a full one), which put together give the text."""
+    chunks = statustext_chunks(text)
+    assert all(len(c) <= 50 for c in chunks)
+    assert b"".join(chunks) == text.encode()
+    for c in chunks:
+        c.decode()  # raises if a character was cut in two
+    assert (len(chunks) == 1) == (len(text.encode()) <= 50)
+    if len(chunks) > 1:
+        assert len(chunks[-1]) < 50 and reassemble(list(enumerate(chunks))) == text
+
+
+def test_the_daemon_sends_a_long_alert_whole(islands) -> None:
+    d = Daemon(islands, "multicopter", parse_endpoint("udpin:127.0.0.1:9"))
+    text = "UAM-CAS: DescendAndHover to 218.8 m above V1 (666.8 m AMSL) -- drone head-on, rows 5/6/11/12/13"
+    d._statustext(M.MAV_SEVERITY_WARNING, text)
+    d._statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: short")
+    d._statustext(M.MAV_SEVERITY_WARNING, text)
+    codec, rx = Codec(1, 196), Codec(255, 0)
+    msgs = rx.decode(b"".join(codec.encode(m) for m in d._outbox))
+    assert [m.get_type() for m in msgs] == ["STATUSTEXT"] * 5
+    first, short, second = msgs[:2], msgs[2], msgs[3:]
+    assert short.id == 0 and short.text == "UAM-CAS: short"
+    assert {m.id for m in first} == {1} and {m.id for m in second} == {2}  # one id per message
+    for part in (first, second):
+        assert [m.chunk_seq for m in part] == [0, 1]
+        assert reassemble([(m.chunk_seq, m.text.encode()) for m in part]) == text

@@ -51,6 +51,7 @@ from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
+from uamcas_mav.mavlink.statustext import statustext_chunks
 from uamcas_mav.mqtt.publisher import MqttPublisher
 
 M = mavlink
@@ -70,6 +71,7 @@ SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
 MISSION_START = "mission start"  # starting the cleared route: confirmed like a manoeuvre
 ARMING = "arming"  # before the mission start, confirmed first
 ARM_RETRY_S = 2.0
+NO_AUTOPILOT_SAY_S = 3.0  # free-running: no autopilot HEARTBEAT this long after start, and the daemon says so
 F = FlightPhase
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
@@ -143,6 +145,7 @@ class Daemon:
         self._step_pending = False
         self.stats: Counter[str] = Counter()
         self.events: list[dict[str, Any]] = []
+        self._text_id = 0  # the last long STATUSTEXT's id (its chunks share it)
 
     # ------------------------------------------------------------------ run
     async def run(self) -> None:
@@ -159,6 +162,9 @@ class Daemon:
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
                 _log.info("%s %s (%s)", LISTENING, self.master, "lockstep" if self.lockstep else "free-running")
+                if self.departure is None:
+                    _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
+                              "pass --depart-at S for the daemon to start one")  # fmt: skip
                 tasks.append(asyncio.create_task(self._housekeeping(), name="housekeeping"))
                 if self.mqtt is not None:
                     tasks.append(asyncio.create_task(self.mqtt.run(), name="mqtt"))
@@ -206,10 +212,16 @@ class Daemon:
     async def _housekeeping(self) -> None:
         """Free-running, 1 Hz on the monotonic clock: own heartbeat, link watch, steps without input.
         (In lockstep all of this runs in ``step`` on sim time, so that a loaded machine cannot change a run.)"""
+        started = time.monotonic()
+        said_waiting = False
         while True:
             await asyncio.sleep(1.0)
             if self.lockstep:
                 continue
+            if self.handler is None and not said_waiting and time.monotonic() - started >= NO_AUTOPILOT_SAY_S:
+                said_waiting = True  # what it waits for, once (the link watch reports later outages)
+                _log.warning("no autopilot HEARTBEAT on %s after %.0f s: waiting for one (is the autopilot sending "
+                             "to this address?)", self.master, NO_AUTOPILOT_SAY_S)  # fmt: skip
             self._heartbeat_out()
             if self.watch.poll(time.monotonic()):
                 self._link_lost()
@@ -252,7 +264,14 @@ class Daemon:
             self.mqtt.event(kind, t_s, data)
 
     def _statustext(self, severity: int, text: str) -> None:
-        self._send(self.codec.mav.statustext_encode(severity, text.encode()[:50]))
+        """One STATUSTEXT, or a long text as MAVLink 2 chunks (``id`` and ``chunk_seq``) instead of cut at
+        50 bytes: a GCS that reassembles them (QGroundControl) shows the whole alert."""
+        chunks = statustext_chunks(text)
+        text_id = 0  # a single STATUSTEXT: shown at once
+        if len(chunks) > 1:
+            self._text_id = text_id = self._text_id % 0xFFFF + 1  # 1..65535, the same for every chunk
+        for seq, chunk in enumerate(chunks):
+            self._send(self.codec.mav.statustext_encode(severity, chunk, text_id, seq))
 
     # ------------------------------------------------------------------ input
     def _on_message(self, msg: Any, link: Link) -> None:
@@ -495,7 +514,7 @@ class Daemon:
             self._flight_to(F.DEPARTURE, f"departure check at t={self.departure.next_check_s or 0:.0f} s")
         else:
             self._watch(f"no departure of its own: a flight started in {self.handler.mode_name(self.handler.auto)} "
-                        "is acquired at take-off")  # fmt: skip
+                        "is acquired at take-off (--depart-at S: the daemon starts one)")  # fmt: skip
         return True
 
     def _watch(self, reason: str) -> None:
@@ -677,7 +696,7 @@ class Daemon:
         if not self.authority.may_command:
             self.stats["advisory_only"] += 1
             self._event(now_s, phase, label, m.track_id, self.authority.reason, status="advisory")
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS advises {label}"[:50])
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS advises {label}")
             self._publish(
                 "manoeuvre", now_s, {"action": label, "executed": False, "detail": "advisory: pilot has control",
                                      "track": m.track_id, "requested_t_s": now_s},
@@ -707,12 +726,12 @@ class Daemon:
         if o.executed:
             assert self.authority is not None
             self.authority.executed(o.mode)
-            self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {o.label}"[:50])
+            self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {o.label}")
             if isinstance(o.item, DivertTo):
                 self._diverting = o.item
                 self._landing_commanded = False
         else:
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS FAILED {o.label}: pilot take over"[:50])
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS FAILED {o.label}: pilot take over")
             self._publish("alert", o.t_s, {"level": "CRITICAL", "reason": f"{o.label} not executed: {o.detail}",
                                            "track": o.track})  # fmt: skip
 
@@ -741,7 +760,7 @@ class Daemon:
     def _announce(self, result: StepResult, now_s: float) -> None:
         """The step's alerts (STATUSTEXT, MQTT) and COLLISION reports."""
         for a in result.alerts:
-            self._statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}"[:50])
+            self._statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}")
             self._publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
         self._collisions(result, now_s)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import datetime
 import gc
 import json
 import logging
@@ -54,11 +55,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--lockstep", action="store_true", help="step on the built-in SITL's lockstep TIMESYNC (docs/sitl.md)"
     )
     p.add_argument("--islands", type=Path, default=None)
+    p.add_argument(
+        "--log-format",
+        choices=("text", "json"),
+        default="text",
+        help="json: one JSON object a line (t, level, logger, msg) for a log shipper",
+    )
     p.set_defaults(func=run)
 
 
+class JsonLines(logging.Formatter):
+    """One JSON object a line: the time (ISO 8601, UTC), level, logger and message (and the traceback)."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        t = datetime.datetime.fromtimestamp(record.created, datetime.UTC).isoformat(timespec="milliseconds")
+        line = {"t": t, "level": record.levelname, "logger": record.name, "msg": record.getMessage()}
+        if record.exc_info:
+            line["exc"] = self.formatException(record.exc_info)
+        return json.dumps(line)
+
+
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.log_format == "json":
+        handler = logging.StreamHandler()
+        handler.setFormatter(JsonLines())
+        logging.basicConfig(level=logging.INFO, handlers=[handler])
+    else:
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     routes = tuple(r.strip() for r in args.routes.split(","))
     if len(routes) != 2:
         raise SystemExit("uamcas daemon: --routes takes two routes, preferred and alternate")
