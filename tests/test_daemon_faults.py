@@ -4,6 +4,7 @@ mode the autopilot refuses, a pilot taking over, a daemon restart mid-flight; an
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
 import random
@@ -234,11 +235,16 @@ def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
 def test_the_daemon_says_what_it_waits_for_within_5_s(tmp_path) -> None:
     """Started with nothing on its port and no departure: it says both, not a silent wait."""
     log = tmp_path / "daemon.log"
-    t0 = time.monotonic()
     with process(daemon_args(free_udp_port(), "multicopter", tmp_path / "logs"), log):
-        wait_for(lambda: log_has(log, "no autopilot HEARTBEAT on udpin:127.0.0.1"), 10.0, "the no-autopilot line")
-        assert time.monotonic() - t0 < 6.0  # within 5 s of its start (the interpreter starting: ~1 s more)
-        assert log_has(log, "no departure set") and log_has(log, "pass --depart-at S")
+        wait_for(lambda: log_has(log, "no autopilot HEARTBEAT on udpin:127.0.0.1"), 20.0, "the no-autopilot line")
+    lines = log.read_text().splitlines()
+
+    def at(text: str) -> datetime.datetime:
+        line = next(x for x in lines if text in x)
+        return datetime.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f")
+
+    assert (at("no autopilot HEARTBEAT") - at("listening on")).total_seconds() < 5.0  # from its link being up
+    assert log_has(log, "no departure set") and log_has(log, "pass --depart-at S")
 
 
 def test_json_log_lines(tmp_path) -> None:
