@@ -489,7 +489,10 @@ class Autopilot:
                 | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
                 | M.MAV_SYS_STATUS_SENSOR_GPS
             )
-            return mav.sys_status_encode(sensors, sensors, sensors, 200, 48000, 1000, 90, 0, 0, 0, 0, 0, 0)
+            # ArduPilot sets the geofence's health bit whenever no fence has failed, present or not: a
+            # GCS reads a clear bit as a breach (MAVProxy's fence module says "fence breach")
+            health = sensors | M.MAV_SYS_STATUS_GEOFENCE
+            return mav.sys_status_encode(sensors, sensors, health, 200, 48000, 1000, 90, 0, 0, 0, 0, 0, 0)
         if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             v = self.vehicle.mode
             landed = {

@@ -78,6 +78,36 @@ async def wait_for(get, cond, timeout_s: float, what: str):
     raise AssertionError(f"{what}: not reached within {timeout_s} s (last: {last})")
 
 
+class Positions:
+    """Every position MAVSDK reports, recorded by a subscription in the background: a check on the
+    flight reads what the vehicle did, not what the test happened to be awake for (a busy CI worker
+    once read its 'climbing' sample 9 s of wall time late, 2.8 km along the route)."""
+
+    def __init__(self, tel: TelemetryAsync) -> None:
+        self.samples: list = []
+        self._task = asyncio.create_task(self._record(tel))
+
+    async def _record(self, tel: TelemetryAsync) -> None:
+        async for p in tel.subscribe_position():
+            self.samples.append(p)
+
+    async def first(self, cond, timeout_s: float, what: str, since: int = 0):
+        """The first sample from index ``since`` on that meets ``cond``, waiting for it to be recorded."""
+        loop = asyncio.get_running_loop()
+        end, seen = loop.time() + timeout_s, since
+        while loop.time() < end:
+            while seen < len(self.samples):
+                p, seen = self.samples[seen], seen + 1
+                if cond(p):
+                    return p
+            await asyncio.sleep(0.05)
+        last = self.samples[-1] if self.samples else None
+        raise AssertionError(f"{what}: not reached within {timeout_s} s (last: {last})")
+
+    def stop(self) -> None:
+        self._task.cancel()
+
+
 @pytest.mark.asyncio
 async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
     port = free_udp_port()
@@ -114,16 +144,15 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             home = downloaded[0]  # replaced by the home position, absolute altitude, as ArduPilot does
             assert (home.command, home.frame) == (NAV_WAYPOINT, 0) and home.z == pytest.approx(v1.elevation_amsl_m)
 
+            track = Positions(tel)
             await action.arm()
             await mission.start_mission()
             # Vertical take-off to 1,000 ft above V1 ...
-            # (a sample taken during the climb, so that telemetry lag under load cannot make it a later one)
-            climbing = await wait_for(tel.position, lambda p: p.relative_altitude_m > 250.0, 60, "climb")
+            climbing = await track.first(lambda p: p.relative_altitude_m > 250.0, 60, "climb")
             assert geodesic_distance_m(v1.lat_deg, v1.lon_deg, climbing.latitude_deg, climbing.longitude_deg) < 5.0
-            await wait_for(tel.position, lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 60, "climb to 1,000 ft")
+            await track.first(lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 60, "climb to 1,000 ft")
             # ... then along the first leg of the route.
-            moved = await wait_for(
-                tel.position,
+            moved = await track.first(
                 lambda p: geodesic_distance_m(v1.lat_deg, v1.lon_deg, p.latitude_deg, p.longitude_deg) > 2000.0,
                 30,
                 "2 km along the route",
@@ -136,12 +165,13 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
 
             # Action.goto_location, then hold.
             target_lat, target_lon = moved.latitude_deg + 0.01, moved.longitude_deg
+            since = len(track.samples)
             await action.goto_location(target_lat, target_lon, v1.elevation_amsl_m + 250.0, math.nan)
-            near = await wait_for(
-                tel.position,
+            near = await track.first(
                 lambda p: geodesic_distance_m(p.latitude_deg, p.longitude_deg, target_lat, target_lon) < 10.0,
                 30,
                 "goto_location",
+                since,
             )
             assert near.absolute_altitude_m == pytest.approx(v1.elevation_amsl_m + 250.0, abs=2.0)
             await action.hold()
@@ -151,4 +181,5 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             b = await tel.position()
             assert geodesic_distance_m(a.latitude_deg, a.longitude_deg, b.latitude_deg, b.longitude_deg) < 1.0
             assert await tel.flight_mode() == FlightMode.HOLD
+            track.stop()
         assert proc.poll() is None
