@@ -9,7 +9,7 @@ from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
 from uamcas_mav.daemon import cli as daemon_cli
 from uamcas_mav.errors import UamcasError
-from uamcas_mav.tools import campaign, decide, demo, emit, run
+from uamcas_mav.tools import campaign, decide, demo, doctor, emit, plot, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,6 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_parser(sub)
     demo.add_parser(sub)
     campaign.add_parser(sub)
+    doctor.add_parser(sub)
+    plot.add_parser(sub)
     return parser
 
 

@@ -23,7 +23,7 @@ import time
 from collections import Counter
 from contextlib import AsyncExitStack
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -118,6 +118,10 @@ class Daemon:
         self.authority: Authority | None = None
         self.log_dir = log_dir
         self.tlog = TlogWriter(log_dir / "session.tlog") if log_dir is not None else None
+        self._events_out: IO[str] | None = None  # events.jsonl, a line as each happens (tail -f; a kill -9 loses none)
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            self._events_out = (log_dir / "events.jsonl").open("w", buffering=1)
         self.mqtt = (
             MqttPublisher(mqtt_url, vehicle_id, log_dir / "mqtt-outbox.jsonl" if log_dir else None)
             if mqtt_url
@@ -180,8 +184,10 @@ class Daemon:
     def close(self) -> None:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            (self.log_dir / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in self.events))
             (self.log_dir / "stats.json").write_text(json.dumps(self.counters(), indent=1, sort_keys=True) + "\n")
+        if self._events_out is not None:
+            self._events_out.close()
+            self._events_out = None
         if self.tlog is not None:
             self.tlog.close()
         if self.mqtt is not None:
@@ -257,6 +263,8 @@ class Daemon:
     def _event(self, t_s: float, phase: str, action: str, track: int | None, detail: str = "", **extra: Any) -> None:
         e = {"t_s": round(t_s, 3), "phase": phase, "action": action, "track": track, "detail": detail, **extra}
         self.events.append(e)
+        if self._events_out is not None:
+            self._events_out.write(json.dumps(e) + "\n")
         _log.info("t=%.1f %s %s %s", t_s, phase, action, detail)
 
     def _publish(self, kind: str, t_s: float, data: dict[str, Any]) -> None:

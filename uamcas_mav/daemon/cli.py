@@ -9,10 +9,12 @@ import datetime
 import gc
 import json
 import logging
+import math
 import signal
 from pathlib import Path
 
 from uamcas_mav.daemon.app import Daemon
+from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink.endpoint import parse_endpoint
@@ -82,13 +84,19 @@ def run(args: argparse.Namespace) -> int:
         logging.basicConfig(level=logging.INFO, handlers=[handler])
     else:
         logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    islands = load_islands(args.islands)
     routes = tuple(r.strip() for r in args.routes.split(","))
     if len(routes) != 2:
-        raise SystemExit("uamcas daemon: --routes takes two routes, preferred and alternate")
+        raise UamcasError("--routes takes two routes, preferred and alternate (e.g. route1,route2)")
+    unknown = [r for r in routes if r not in islands.geography.routes]
+    if unknown:
+        raise UamcasError(f"--routes: no route {', '.join(unknown)} (known: {', '.join(islands.geography.routes)})")
+    if args.depart_at is not None and not (math.isfinite(args.depart_at) and args.depart_at >= 0):
+        raise UamcasError(f"--depart-at {args.depart_at:g}: a departure time is seconds >= 0 of the autopilot's clock")
     if args.mqtt:
         parse_mqtt_url(args.mqtt)  # a bad URL is an error now, not a reconnect loop later
     daemon = Daemon(
-        load_islands(args.islands),
+        islands,
         args.config,
         parse_endpoint(args.master),
         departure_s=args.depart_at,

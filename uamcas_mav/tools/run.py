@@ -67,6 +67,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--mqtt", default=None, metavar="URL", help="the daemon publishes its events to this broker")
     p.add_argument(
+        "--plot", action="store_true", help="--mode mavlink: also write flight.png and flight.kml (uamcas plot)"
+    )
+    p.add_argument(
         "--stack",
         choices=STACKS,
         default=None,
@@ -152,7 +155,17 @@ def fly(
     sitl.write_truth(truth)
     samples = sitl.truth_rows()
     ev = [json.loads(line) for line in events.read_text().splitlines()] if events.exists() else []
-    return metrics(islands, scenario, configuration, cas, seed, samples, ev)
+    result = metrics(islands, scenario, configuration, cas, seed, samples, ev)
+    write_run_json(work, scenario_path, scenario.name, configuration, cas, result)
+    return result
+
+
+def write_run_json(work: Path, scenario_path: Path, name: str, configuration: str, cas: bool,
+                   result: dict[str, Any]) -> None:  # fmt: skip
+    """What ``uamcas plot`` needs beside the truth and the events: which flight this was, and its figures."""
+    meta = {"scenario": str(scenario_path), "scenario_name": name, "configuration": configuration, "cas": cas,
+            "result": result}  # fmt: skip
+    (work / "run.json").write_text(json.dumps(meta, indent=1, default=str) + "\n")
 
 
 def _sitl(
@@ -332,8 +345,14 @@ def main(args: argparse.Namespace) -> int:
                               gcs_start=args.gcs_start, seed=args.seed, speedup=args.speedup,
                               reference_s=args.reference_s, traffic=args.traffic)  # fmt: skip
     else:
+        work = args.workdir or Path(tempfile.mkdtemp(prefix="uamcas-run-"))
         result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt,
-                     workdir=args.workdir)  # fmt: skip
+                     workdir=work)  # fmt: skip
+        if args.plot:
+            from uamcas_mav.tools.plot import plot_run
+
+            for path in plot_run(work, islands):
+                print(f"wrote {path}", file=sys.stderr)
     text = json.dumps(result, indent=2)
     if args.json is not None:
         args.json.write_text(text + "\n")

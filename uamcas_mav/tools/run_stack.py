@@ -57,8 +57,13 @@ def fly_on_stack(
     reference_s: float | None = None,
     traffic: Traffic = "autopilot",
     until_passed: bool = False,
+    pilot: list[str] | None = None,
 ) -> dict[str, Any]:
+    """``pilot``: a program that flies the route on the GCS link instead of the built-in ground station
+    (an encounter script, ``scenarios/encounters/``); ``{connect}`` in it becomes the link's MAVSDK
+    URL. Its exit code and last line are in the result (``pilot_rc``, ``pilot_verdict``)."""
     scenario = load_scenario(scenario_path, islands)
+    gcs_start = gcs_start or pilot is not None
     work = Path(workdir or tempfile.mkdtemp(prefix=f"uamcas-run-{stack}-"))
     work.mkdir(parents=True, exist_ok=True)
     if stack == "px4" and cas and gcs_start:
@@ -91,10 +96,18 @@ def fly_on_stack(
         emitter = _start(emit, work / "emit.log")
         procs.append(emitter)
         _wait_text(work / "emit.log", READY, emitter)
-        if not cas or gcs_start:
+        flight_s = 2 * MAX_FLIGHT_SIM_S / speedup + 120
+        if pilot is not None:
+            url = sp.gcs_url if cas or stack != "px4" else sp.daemon_url
+            cmd = [a.replace("{connect}", mavsdk_url(url)) for a in pilot]
+            with (work / "pilot.log").open("w") as fh:
+                procs.append(pilot_proc := subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True))
+        elif not cas or gcs_start:
             items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
             gcs.fly_mission(sp.gcs_url if cas or stack != "px4" else sp.daemon_url, items)
-        _wait_flight(emitter, work / "daemon.log" if cas else None, 2 * MAX_FLIGHT_SIM_S / speedup + 120, work)
+        _wait_flight(emitter, work / "daemon.log" if cas else None, flight_s, work)
+        if pilot is not None:
+            pilot_rc = pilot_proc.wait(timeout=120)  # it judges the landing it has just seen
     finally:
         for p in reversed(procs):
             stop(p)
@@ -103,8 +116,18 @@ def fly_on_stack(
     ev = [json.loads(line) for line in events.read_text().splitlines()] if events.exists() else []
     result = metrics(islands, scenario, configuration, cas, seed, samples, ev)
     result.update(_stack_keys(sp, result, reference_s, time.monotonic() - started, ev))
+    if pilot is not None:
+        lines = (work / "pilot.log").read_text().splitlines()
+        verdicts = [x for x in lines if x.startswith(("PASS ", "FAIL "))]
+        result.update(pilot_rc=pilot_rc, pilot_verdict=verdicts[-1] if verdicts else (lines[-1] if lines else ""))
     (work / "result.json").write_text(json.dumps(result, indent=1) + "\n")
     return result
+
+
+def mavsdk_url(url: str) -> str:
+    """The same link in MAVSDK's spelling: ``tcp:H:P`` -> ``tcpout://H:P``, ``udpin:H:P`` -> ``udpin://H:P``."""
+    kind, rest = url.split(":", 1)
+    return f"{'tcpout' if kind == 'tcp' else kind}://{rest}"
 
 
 #: daemon log lines after which the flight will not happen: give up at once, not at the time-out

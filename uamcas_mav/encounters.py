@@ -1,0 +1,208 @@
+"""What an encounter script (``scenarios/encounters/``) needs around MAVSDK 4: connect to any MAVLink
+vehicle, fly a route as a pilot would (MissionRaw upload in the stack's convention, arm, start),
+record what the vehicle reports while UAM-CAS (a separate daemon) avoids, and judge the flight on
+stated criteria, printing one verdict line. docs/encounters.md shows a script in 30 lines.
+
+Everything is recorded by MAVSDK subscriptions in the background, so a check reads what the vehicle
+did, not what the script happened to be awake for. The CPA is judged from the ADS-B reports the
+vehicle passes on (MAVSDK's Transponder) against its own positions: what an operator can check
+without the simulator's truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.asyncio.plugins.transponder import TransponderAsync
+from mavsdk.plugins.mission_raw import MissionItem
+from mavsdk.plugins.telemetry import FlightMode
+
+from uamcas_mav.geo.frame import geodesic_distance_m
+from uamcas_mav.islands import Islands, load_islands
+from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
+
+LEVELS = ("none", "caution", "warning", "collision")
+MAV_AUTOPILOT_PX4 = 12
+FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+
+
+@dataclass
+class Check:
+    ok: bool
+    text: str
+
+
+@dataclass
+class Flight:
+    """What the vehicle reported, in arrival order."""
+
+    positions: list[tuple[float, Any]] = field(default_factory=list)  # (monotonic s, Position)
+    traffic: list[tuple[float, Any]] = field(default_factory=list)  # (monotonic s, AdsbVehicle)
+    modes: list[str] = field(default_factory=list)  # each change
+    cas_texts: list[str] = field(default_factory=list)  # STATUSTEXT, long ones put together by MAVSDK
+    progress: Any = None  # the last MissionProgress
+    took_off = False
+    landed = False
+
+
+class Encounter:
+    """``async with Encounter(args) as enc``: MAVSDK connected to ``--connect`` and recording."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.islands: Islands = load_islands(None)
+        self.configuration = self.islands.configurations[args.config]
+        self.flight = Flight()
+        self.px4 = False
+        self._tasks: list[asyncio.Task[None]] = []
+
+    async def __aenter__(self) -> Encounter:
+        self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        await self._sdk.__aenter__()
+        await self._sdk.add_any_connection(self.args.connect)
+        self.system = await self._sdk.first_autopilot(self.args.connect_timeout)
+        if self.system is None:
+            raise SystemExit(f"FAIL no autopilot on {self.args.connect} within {self.args.connect_timeout:.0f} s")
+        s = self.system
+        self.telemetry, self.action, self.mission = TelemetryAsync(s), ActionAsync(s), MissionRawAsync(s)
+        self.transponder, self.direct = TransponderAsync(s), MavlinkDirectAsync(s)
+        heartbeat = await anext(aiter(self.direct.subscribe_message("HEARTBEAT")))
+        self.px4 = '"autopilot":12' in heartbeat.fields_json.replace(" ", "")
+        f = self.flight
+        self._record(self.telemetry.subscribe_position(), lambda p: f.positions.append((time.monotonic(), p)))
+        self._record(self.transponder.subscribe_transponder(), lambda a: f.traffic.append((time.monotonic(), a)))
+        self._record(self.telemetry.subscribe_flight_mode(), self._mode)
+        self._record(self.telemetry.subscribe_in_air(), self._in_air)
+        self._record(self.mission.subscribe_mission_progress(), lambda p: setattr(f, "progress", p))
+        self._record(self.telemetry.subscribe_status_text(), lambda t: f.cas_texts.append(t.text))
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        for t in self._tasks:
+            t.cancel()
+        await self._sdk.__aexit__(*exc)
+
+    def _record(self, stream: Any, on: Callable[[Any], None]) -> None:
+        async def pump() -> None:
+            async for item in stream:
+                on(item)
+
+        self._tasks.append(asyncio.create_task(pump()))
+
+    def _mode(self, mode: Any) -> None:
+        name = FlightMode(mode).name
+        if not self.flight.modes or self.flight.modes[-1] != name:
+            self.flight.modes.append(name)
+
+    def _in_air(self, in_air: bool) -> None:
+        self.flight.took_off |= in_air
+        self.flight.landed = self.flight.took_off and not in_air
+
+    # ------------------------------------------------------------------ flying
+    async def start_route(self, route: str) -> None:
+        """Upload the route as the stack expects it (docs/stacks.md), arm and start it, as a pilot does."""
+        items = stack_mission(route_mission(self.islands.geography, route), "px4" if self.px4 else "ardupilot")
+        await self.mission.upload_mission([_item(k, it) for k, it in enumerate(items)])
+        deadline = time.monotonic() + 120.0
+        while True:  # a stack refuses to arm until its pre-arm checks pass (EKF, GPS)
+            try:
+                await self.action.arm()
+                break
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+                await asyncio.sleep(2.0)
+        await self.mission.start_mission()
+
+    async def until_landed(self, timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while not self.flight.landed and time.monotonic() < end:
+            await asyncio.sleep(0.2)
+
+    # ------------------------------------------------------------------ judging
+    def cpa(self) -> tuple[float, float, int] | None:
+        """Closest approach to any ADS-B track (horizontal m, vertical m, envelope level), each report
+        against the vehicle's position at that moment (the last one before it)."""
+        pos, traffic = self.flight.positions, self.flight.traffic
+        if not pos or not traffic:
+            return None
+        times = np.array([t for t, _ in pos])
+        best: tuple[float, float, int] | None = None
+        for t, a in traffic:
+            k = int(np.searchsorted(times, t, side="right")) - 1
+            if k < 0:
+                continue
+            p = pos[k][1]
+            h = float(geodesic_distance_m(p.latitude_deg, p.longitude_deg, a.latitude_deg, a.longitude_deg))
+            v = a.absolute_altitude_m - p.absolute_altitude_m
+            level = int(self.configuration.envelope.levels(np.array([h]), np.array([v]))[0])
+            if best is None or math.hypot(h, v) < math.hypot(best[0], best[1]):
+                best = (h, v, level)
+        return best
+
+    def outside(self, envelope: str) -> Check:
+        c = self.cpa()
+        if c is None:
+            return Check(False, "no ADS-B traffic reported")
+        h, v, level = c
+        inside = level >= LEVELS.index(envelope)
+        return Check(not inside, f"CPA {h:.0f} m / {abs(v):.0f} m ({'inside' if inside else 'outside'} {envelope})")
+
+    def manoeuvre(self, label: str, *, avoid_mode: str = "OFFBOARD") -> Check:
+        """The CAS announced ``label`` and the modes show the vehicle leave the mission for it and come
+        back (MAVSDK shows ArduPilot's GUIDED and PX4's OFFBOARD both as OFFBOARD)."""
+        said = any(t.startswith(f"UAM-CAS: {label}") for t in self.flight.cas_texts)
+        modes = self.flight.modes
+        k = modes.index("MISSION") if "MISSION" in modes else -1
+        back = k >= 0 and avoid_mode in modes[k:] and "MISSION" in modes[modes.index(avoid_mode, k) :]
+        trail = ">".join(modes)
+        return Check(said and back, f"{label} {'seen' if said else 'NOT announced'} ({trail})")
+
+    def mission_completed(self) -> Check:
+        p = self.flight.progress
+        done = p is not None and p.total > 0 and p.current >= p.total - 1
+        return Check(done, f"mission item {p.current if p else '?'}/{p.total if p else '?'}")
+
+    def landed_at(self, vertiport: str, within_m: float) -> Check:
+        if not self.flight.landed or not self.flight.positions:
+            return Check(False, "not landed")
+        v = self.islands.geography.vertiports[vertiport]
+        p = self.flight.positions[-1][1]
+        d = float(geodesic_distance_m(v.lat_deg, v.lon_deg, p.latitude_deg, p.longitude_deg))
+        return Check(d <= within_m, f"landed {d:.0f} m from {vertiport}")
+
+
+def _item(seq: int, it: Any) -> MissionItem:
+    return MissionItem(seq, FRAME_GLOBAL_RELATIVE_ALT_INT, it.command, int(seq == 0), 1, 0.0, 0.0, 0.0, math.nan,
+                       round(it.lat_deg * 1e7), round(it.lon_deg * 1e7), float(it.alt_m), 0)  # fmt: skip
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--connect", default="udpin://0.0.0.0:14540", help="MAVSDK connection URL of the vehicle")
+    p.add_argument("--config", default="multicopter", help="the vehicle's configuration (its envelopes)")
+    p.add_argument("--connect-timeout", type=float, default=30.0)
+    p.add_argument("--timeout", type=float, default=600.0, help="wall seconds for the whole flight")
+    return p
+
+
+def verdict(name: str, checks: Iterable[Check]) -> int:
+    """Print one line and give the exit code: 0 when every check holds."""
+    checks = list(checks)
+    ok = all(c.ok for c in checks)
+    print(f"{'PASS' if ok else 'FAIL'} {name}: " + "; ".join(("" if c.ok else "NOT ") + c.text for c in checks))
+    sys.stdout.flush()
+    return 0 if ok else 1
