@@ -15,6 +15,7 @@ from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.scenario import load_scenario
+from uamcas_mav.tools.health import write_status
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios/reference/route1.toml"
 
@@ -68,6 +69,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--until-landed", action="store_true", help="stop at the first touch-down after a take-off")
     p.add_argument("--truth", type=Path, default=None, help="write the ground-truth log (JSON lines) here")
     p.add_argument("--islands", type=Path, default=None)
+    p.add_argument(
+        "--status-file", type=Path, default=None, help="rewrite this JSON every second (uamcas health: a health check)"
+    )
     p.set_defaults(func=run)
 
 
@@ -99,11 +103,19 @@ def run(args: argparse.Namespace) -> int:
     except KeyError as exc:
         raise SystemExit(f"uamcas sitl: --deny-mode: no flight mode {exc} here") from None
     with contextlib.suppress(KeyboardInterrupt):
-        asyncio.run(_run_until_signal(sitl, args.duration))
+        asyncio.run(_run_until_signal(sitl, args.duration, args.status_file))
     if args.truth is not None:
         sitl.write_truth(args.truth)
     log_summary(sitl)
     return 0
+
+
+async def _status(sitl: Sitl, path: Path, running: asyncio.Task[None]) -> None:
+    while not running.done():
+        v = sitl.autopilot.vehicle
+        write_status(path, {"sim_t_s": round(sitl.now_s, 2), "mode": sitl.autopilot.mode_name,
+                            "landed": v.touchdown_s is not None, "links": sorted(sitl.links)})  # fmt: skip
+        await asyncio.sleep(1.0)
 
 
 def _lockstep_links(args: argparse.Namespace, links: dict) -> tuple[str, ...]:
@@ -118,11 +130,16 @@ def _lockstep_links(args: argparse.Namespace, links: dict) -> tuple[str, ...]:
     return wanted
 
 
-async def _run_until_signal(sitl: Sitl, duration_s: float) -> None:
+async def _run_until_signal(sitl: Sitl, duration_s: float, status_file: Path | None = None) -> None:
     """Run; on SIGTERM or SIGINT stop cleanly so that the counters above are still reported."""
     task = asyncio.create_task(sitl.run(duration_s), name="sitl")
+    status = None
+    if status_file is not None:  # a health check's: rewritten every wall second while the simulation runs
+        status = asyncio.create_task(_status(sitl, status_file, task), name="status")
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, task.cancel)
     with contextlib.suppress(asyncio.CancelledError):
         await task
+    if status is not None:
+        status.cancel()

@@ -21,7 +21,7 @@ BAD = [
     (["--depart-at", "-5"], "--depart-at -5: a departure time is seconds >= 0"),
     (["--mqtt", "ftp://x"], "'ftp://x': expected mqtt://HOST[:PORT]"),
     (["--islands", "/nonexistent"], "/nonexistent/geography.toml"),
-    (["--traffic", "udpin:999.1.1.1:5"], "'999.1.1.1' is not an IP address"),
+    (["--traffic", "udpin:999.1.1.1:5"], "'999.1.1.1' is neither an IP address nor a host name that resolves"),
 ]
 
 

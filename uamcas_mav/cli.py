@@ -9,7 +9,7 @@ from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
 from uamcas_mav.daemon import cli as daemon_cli
 from uamcas_mav.errors import UamcasError
-from uamcas_mav.tools import campaign, decide, demo, doctor, emit, plot, run
+from uamcas_mav.tools import campaign, decide, demo, doctor, emit, health, plot, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     campaign.add_parser(sub)
     doctor.add_parser(sub)
     plot.add_parser(sub)
+    health.add_parser(sub)
     return parser
 
 

@@ -53,6 +53,7 @@ from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.statustext import statustext_chunks
 from uamcas_mav.mqtt.publisher import MqttPublisher
+from uamcas_mav.tools.health import write_status
 
 M = mavlink
 COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE
@@ -90,8 +91,10 @@ class Daemon:
         mqtt_url: str | None = None,
         vehicle_id: str = "sys1",
         traffic: Endpoint | None = None,
+        status_file: Path | None = None,
     ) -> None:
         self.islands = islands
+        self.status_file = status_file
         self.configuration = configuration
         geo = islands.geography
         self.frame = geo.frame
@@ -193,6 +196,13 @@ class Daemon:
         if self.mqtt is not None:
             self.mqtt.close()
 
+    def status(self) -> dict[str, Any]:
+        """For ``--status-file`` (a health check): is it connected, to what, doing what."""
+        return {"master": str(self.master), "link_up": self.handler is not None and self.watch.up,
+                "autopilot": self.handler.name if self.handler is not None else None,
+                "flight": self.flight.phase.value, "phase": self.engine.phase.value,
+                "mqtt": None if self.mqtt is None else self.mqtt.connected}  # fmt: skip
+
     def counters(self) -> dict[str, Any]:
         """Everything the daemon counted: what it did, and every input it dropped and why."""
         link = self.link
@@ -222,6 +232,8 @@ class Daemon:
         said_waiting = False
         while True:
             await asyncio.sleep(1.0)
+            if self.status_file is not None:
+                write_status(self.status_file, self.status())
             if self.lockstep:
                 continue
             if self.handler is None and not said_waiting and time.monotonic() - started >= NO_AUTOPILOT_SAY_S:

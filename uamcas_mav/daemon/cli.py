@@ -58,6 +58,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--islands", type=Path, default=None)
     p.add_argument(
+        "--status-file", type=Path, default=None, help="rewrite this JSON every second (uamcas health: a health check)"
+    )
+    p.add_argument(
         "--log-format",
         choices=("text", "json"),
         default="text",
@@ -106,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         mqtt_url=args.mqtt,
         vehicle_id=args.vehicle_id,
         traffic=parse_endpoint(args.traffic) if args.traffic else None,
+        status_file=args.status_file,
     )
 
     # What start-up built (islands, pymavlink's dialect, pyproj) lives as long as the process: out of the

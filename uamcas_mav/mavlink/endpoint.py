@@ -9,6 +9,7 @@ MAVSDK: ``udpin://0.0.0.0:14540``, ``udpout://127.0.0.1:14550``, ``udp://:14540`
 from __future__ import annotations
 
 import ipaddress
+import socket
 from dataclasses import dataclass
 from typing import Literal
 
@@ -64,16 +65,25 @@ def parse_endpoint(url: str) -> Endpoint:
         if kind == "udpout":
             raise EndpointError(f"{url!r}: udpout needs a host to send to")
         host = "0.0.0.0"
-    host = host.strip("[]")
-    if host != "localhost":
-        try:
-            ipaddress.ip_address(host)
-        except ValueError as exc:
-            raise EndpointError(f"{url!r}: {host!r} is not an IP address") from exc
+    host = _address(host.strip("[]"), url)
     p = _int(port, url, "port")
     if not 0 < p < 65536:
         raise EndpointError(f"{url!r}: port {p} out of range")
     return Endpoint(kind, host=host, port=p)
+
+
+def _address(host: str, url: str) -> str:
+    """An IP address as given; a host name (a compose service's, ``localhost``) resolved once, here, so
+    that a name that does not resolve is an error at start-up rather than a silent send to nowhere."""
+    try:
+        ipaddress.ip_address(host)
+        return host
+    except ValueError:
+        pass
+    try:
+        return str(socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)[0][4][0])
+    except (OSError, UnicodeError) as exc:
+        raise EndpointError(f"{url!r}: {host!r} is neither an IP address nor a host name that resolves") from exc
 
 
 def _int(text: str, url: str, what: str) -> int:

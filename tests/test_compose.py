@@ -1,0 +1,111 @@
+"""docker-compose.yml: valid for docker-compose, and every service's exact command run as a process,
+wired as compose wires it (service names -> loopback, container paths -> a temporary folder, the
+ports free ones through the file's own variables), each health check run as compose would run it.
+The image build and a real `docker-compose up` are tests/test_docker.py's."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests.daemon_harness import free_udp_port, wait_for
+from tests.mqtt_broker import MOSQUITTO, free_tcp_port
+from uamcas_mav.islands import load_islands
+from uamcas_mav.tools.processes import stop
+from uamcas_mav.tools.stacks import vehicle_params
+
+ROOT = Path(__file__).resolve().parents[1]
+COMPOSE = shutil.which("docker-compose")
+SERVICES = {"mosquitto", "sitl", "cas"}
+PROFILES = {"ardupilot", "cas-ardupilot", "emit-ardupilot", "mavproxy"}
+
+
+def resolved(env: dict[str, str], *profiles: str) -> dict:
+    """The file as docker-compose resolves it (variables substituted, anchors merged)."""
+    if COMPOSE is None:
+        pytest.fail("docker-compose is missing: the README's test command installs it (Debian docker-compose)")
+    args = [COMPOSE, "-f", str(ROOT / "docker-compose.yml"), *(a for p in profiles for a in ("--profile", p)), "config"]
+    r = subprocess.run(args, capture_output=True, text=True, timeout=60, env={**os.environ, **env}, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return yaml.safe_load(r.stdout)
+
+
+def test_compose_file_is_valid_and_names_its_services() -> None:
+    config = resolved({}, "ardupilot", "mavproxy")
+    assert set(config["services"]) == SERVICES | PROFILES
+    s = config["services"]
+    assert s["cas"]["depends_on"]["mosquitto"]["condition"] == "service_healthy"
+    for name in ("sitl", "cas", "cas-ardupilot"):  # a health check that means something: a fresh status file
+        assert s[name]["healthcheck"]["test"][:3] == ["CMD", "uamcas", "health"], name
+    assert s["cas"]["healthcheck"]["test"][-1] == "--require-link"
+    assert {"uamcas-logs", "mosquitto-data"} <= set(config["volumes"])
+    assert "--gcs" in s["sitl"]["command"] and "udpout:host.docker.internal:14550" in s["sitl"]["command"]
+    # the ArduCopter profile flies with the parameters uamcas run --stack gives it
+    parm = dict(line.split() for line in (ROOT / "docker/arducopter-uamcas.parm").read_text().splitlines()
+                if line.strip() and not line.startswith("#"))  # fmt: skip
+    want = vehicle_params("ardupilot", load_islands(), "multicopter")
+    assert {k: float(v) for k, v in parm.items()} == {k: float(v) for k, v in want.items()}
+
+
+def as_process(cmd: list[str], logs: Path, port: dict[str, int]) -> list[str]:
+    """A service's command on this machine: compose's service names are loopback here."""
+    names = r"(udpout:|tcp:|mqtt://)(cas|mosquitto|sitl|ardupilot|host\.docker\.internal):"
+    # ("$$" is compose's escaped "$": `config` prints it escaped)
+    out = [re.sub(names, r"\g<1>127.0.0.1:", a).replace("/logs", str(logs)).replace("$$", "$") for a in cmd]
+    if out[0] == "uamcas":
+        return [sys.executable, "-m", "uamcas_mav", *out[1:]]
+    if out[0] == "mosquitto_sub":
+        return [shutil.which("mosquitto_sub") or "/usr/bin/mosquitto_sub",
+                *(str(port["mqtt"]) if a == "1883" else a for a in out[1:])]  # fmt: skip
+    return out
+
+
+def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) -> None:
+    port = {"cas": free_udp_port(), "mqtt": free_tcp_port(), "gcs": free_udp_port()}
+    env = {"UAMCAS_CAS_PORT": str(port["cas"]), "UAMCAS_MQTT_PORT": str(port["mqtt"]),
+           "UAMCAS_GCS_PORT": str(port["gcs"]), "UAMCAS_GCS_HOST": "127.0.0.1", "UAMCAS_SPEEDUP": "20"}  # fmt: skip
+    s = resolved(env)["services"]
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    # mosquitto with the repo's config: only where it listens and keeps its data differ outside a container
+    conf = (ROOT / "docker/mosquitto.conf").read_text()
+    conf = conf.replace("listener 1883", f"listener {port['mqtt']} 127.0.0.1")
+    conf = conf.replace("/mosquitto/data/", f"{tmp_path}/")
+    (tmp_path / "mosquitto.conf").write_text(conf)
+    assert s["mosquitto"]["command"][:2] == ["mosquitto", "-c"]
+    procs: list[subprocess.Popen] = []
+
+    def start(name: str, cmd: list[str]) -> None:
+        with (tmp_path / f"{name}.log").open("w") as fh:
+            procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, text=True))
+
+    def healthy(name: str) -> bool:
+        test = s[name]["healthcheck"]["test"]
+        assert test[0] == "CMD"
+        return subprocess.run(as_process(test[1:], logs, port), capture_output=True, timeout=20).returncode == 0
+
+    try:
+        start("mosquitto", [MOSQUITTO, "-c", str(tmp_path / "mosquitto.conf")])
+        wait_for(lambda: healthy("mosquitto"), 20, "mosquitto's health check")
+        start("cas", as_process(s["cas"]["command"], logs, port))
+        assert not healthy("cas")  # no autopilot yet: unhealthy, though the process runs
+        start("sitl", as_process(s["sitl"]["command"], logs, port))
+        wait_for(lambda: healthy("sitl") and healthy("cas"), 30, "the SITL's and the daemon's health checks")
+        events = logs / "cas" / "events.jsonl"
+        wait_for(lambda: events.exists() and "took off on the cleared route" in events.read_text(), 60, "take-off")
+        assert "MQTT connected" in (tmp_path / "cas.log").read_text()
+        assert all(p.poll() is None for p in procs)
+        stop(procs.pop(2))  # the SITL gone: the daemon's link is lost and its check turns red
+        time.sleep(1.0)
+        wait_for(lambda: not healthy("cas"), 15, "the daemon unhealthy without its autopilot")
+    finally:
+        for p in reversed(procs):
+            stop(p)
