@@ -1,7 +1,10 @@
 # The stack in containers: a broker, the built-in SITL flying a scenario, and the CAS daemon against
 # both (docs/docker.md). Build first: scripts/docker-build. Then: docker-compose up.
 # Chosen by environment variables: UAMCAS_SCENARIO, UAMCAS_CONFIG, UAMCAS_SPEEDUP, UAMCAS_DEPART_AT.
-# QGroundControl on the host gets the vehicle on UDP 14550 with no settings: the SITL sends there.
+# QGroundControl on the host gets the vehicle on UDP 14550 with no settings: the SITL sends there
+# (so 14550 is not published: a published 14550 would take the port from QGC). The broker's 1883 is
+# published by docker-compose.override.yml, which `docker-compose up` reads by itself; the
+# host-network variant (docker/host-network.yml) leaves it out, as host networking must.
 # Profiles: `ardupilot` (ArduCopter SITL from UAMCAS_ARDUPILOT_DIR, with its own daemon and the
 # intruders' emitter), `mavproxy` (MAVProxy with the CAS module, between the SITL and the host's GCS).
 
@@ -24,10 +27,8 @@ services:
     volumes:
       - ./docker/mosquitto.conf:/mosquitto/config/mosquitto.conf:ro
       - mosquitto-data:/mosquitto/data
-    ports:
-      - "${UAMCAS_MQTT_PORT:-1883}:1883"
     healthcheck:
-      test: ["CMD", "mosquitto_sub", "-h", "127.0.0.1", "-p", "1883", "-t", "$$SYS/broker/version", "-C", "1", "-W", "3"]
+      test: ["CMD", "mosquitto_sub", "-h", "127.0.0.1", "-p", "${UAMCAS_MQTT_PORT:-1883}", "-t", "$$SYS/broker/version", "-C", "1", "-W", "3"]
       interval: 5s
       timeout: 5s
       retries: 5
@@ -116,7 +117,7 @@ services:
     stdin_open: true
     tty: true
     command: ["mavproxy.py", "--master", "udpin:0.0.0.0:${UAMCAS_GCS_PORT:-14550}",
-              "--out", "udpout:host.docker.internal:14551",
+              "--out", "udpout:host.docker.internal:14550",
               "--load-module", "uamcas_mav.integrations.mavproxy,adsb", "--state-basedir", "/logs/mavproxy",
               "--logfile", "/logs/mavproxy/mav.tlog"]
 

@@ -55,16 +55,13 @@ def test_compose_file_is_valid_and_names_its_services() -> None:
     assert {k: float(v) for k, v in parm.items()} == {k: float(v) for k, v in want.items()}
 
 
-def as_process(cmd: list[str], logs: Path, port: dict[str, int]) -> list[str]:
+def as_process(cmd: list[str], logs: Path) -> list[str]:
     """A service's command on this machine: compose's service names are loopback here."""
     names = r"(udpout:|tcp:|mqtt://)(cas|mosquitto|sitl|ardupilot|host\.docker\.internal):"
     # ("$$" is compose's escaped "$": `config` prints it escaped)
     out = [re.sub(names, r"\g<1>127.0.0.1:", a).replace("/logs", str(logs)).replace("$$", "$") for a in cmd]
     if out[0] == "uamcas":
         return [sys.executable, "-m", "uamcas_mav", *out[1:]]
-    if out[0] == "mosquitto_sub":
-        return [shutil.which("mosquitto_sub") or "/usr/bin/mosquitto_sub",
-                *(str(port["mqtt"]) if a == "1883" else a for a in out[1:])]  # fmt: skip
     return out
 
 
@@ -90,14 +87,14 @@ def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) ->
     def healthy(name: str) -> bool:
         test = s[name]["healthcheck"]["test"]
         assert test[0] == "CMD"
-        return subprocess.run(as_process(test[1:], logs, port), capture_output=True, timeout=20).returncode == 0
+        return subprocess.run(as_process(test[1:], logs), capture_output=True, timeout=20).returncode == 0
 
     try:
         start("mosquitto", [MOSQUITTO, "-c", str(tmp_path / "mosquitto.conf")])
         wait_for(lambda: healthy("mosquitto"), 20, "mosquitto's health check")
-        start("cas", as_process(s["cas"]["command"], logs, port))
+        start("cas", as_process(s["cas"]["command"], logs))
         assert not healthy("cas")  # no autopilot yet: unhealthy, though the process runs
-        start("sitl", as_process(s["sitl"]["command"], logs, port))
+        start("sitl", as_process(s["sitl"]["command"], logs))
         wait_for(lambda: healthy("sitl") and healthy("cas"), 30, "the SITL's and the daemon's health checks")
         events = logs / "cas" / "events.jsonl"
         wait_for(lambda: events.exists() and "took off on the cleared route" in events.read_text(), 60, "take-off")

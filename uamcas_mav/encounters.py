@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import math
 import sys
 import time
@@ -56,6 +57,7 @@ class Flight:
     progress: Any = None  # the last MissionProgress
     took_off = False
     landed = False
+    landed_position: Any = None
 
 
 class Encounter:
@@ -81,6 +83,14 @@ class Encounter:
         self.transponder, self.direct = TransponderAsync(s), MavlinkDirectAsync(s)
         heartbeat = await anext(aiter(self.direct.subscribe_message("HEARTBEAT")))
         self.px4 = '"autopilot":12' in heartbeat.fields_json.replace(" ", "")
+        # A stock ArduPilot port sends little until asked (its SRn rates): ask for what the checks read.
+        # (PX4's links stream by their mode; a refusal there changes nothing.)
+        tel = self.telemetry
+        asks = (tel.set_rate_position, tel.set_rate_in_air, tel.set_rate_landed_state,
+                self.transponder.set_rate_transponder)  # fmt: skip
+        for ask, hz in zip(asks, (10.0, 1.0, 1.0, 10.0), strict=True):
+            with contextlib.suppress(Exception):
+                await ask(hz)
         f = self.flight
         self._record(self.telemetry.subscribe_position(), lambda p: f.positions.append((time.monotonic(), p)))
         self._record(self.transponder.subscribe_transponder(), lambda a: f.traffic.append((time.monotonic(), a)))
@@ -108,8 +118,13 @@ class Encounter:
             self.flight.modes.append(name)
 
     def _in_air(self, in_air: bool) -> None:
-        self.flight.took_off |= in_air
-        self.flight.landed = self.flight.took_off and not in_air
+        """Landed: the first "not in air" after a take-off, kept (a stack's in-air flag can flicker after
+        touch-down), with where it happened."""
+        f = self.flight
+        f.took_off |= in_air
+        if f.took_off and not in_air and not f.landed:
+            f.landed = True
+            f.landed_position = f.positions[-1][1] if f.positions else None
 
     # ------------------------------------------------------------------ flying
     async def start_route(self, route: str) -> None:
@@ -177,10 +192,10 @@ class Encounter:
         return Check(done, f"mission item {p.current if p else '?'}/{p.total if p else '?'}")
 
     def landed_at(self, vertiport: str, within_m: float) -> Check:
-        if not self.flight.landed or not self.flight.positions:
+        p = self.flight.landed_position
+        if not self.flight.landed or p is None:
             return Check(False, "not landed")
         v = self.islands.geography.vertiports[vertiport]
-        p = self.flight.positions[-1][1]
         d = float(geodesic_distance_m(v.lat_deg, v.lon_deg, p.latitude_deg, p.longitude_deg))
         return Check(d <= within_m, f"landed {d:.0f} m from {vertiport}")
 
