@@ -11,56 +11,65 @@ import sys
 import time
 from pathlib import Path
 
+from pymavlink import mavutil
+
 from tests.daemon_harness import SCENARIO_5, daemon_args, free_udp_port, process
 
 MODULE = "uamcas_mav.integrations.mavproxy"
 SPEEDUP = 20.0
 
 
-def mavproxy(gcs_port: int, workdir: Path, *modules: str) -> subprocess.Popen:
+def mavproxy(port: int, workdir: Path, name: str, *extra: str) -> subprocess.Popen:
     """MAVProxy as a user starts it, with a console on stdin/stdout (answering typed commands)."""
-    cmd = [str(Path(sys.executable).parent / "mavproxy.py"), "--master", f"udpin:127.0.0.1:{gcs_port}",
-           "--logfile", str(workdir / "mav.tlog"), "--state-basedir", str(workdir)]  # fmt: skip
-    if modules:
-        cmd += ["--load-module", ",".join(modules)]
-    out = (workdir / "mavproxy.out").open("w")
+    cmd = [str(Path(sys.executable).parent / "mavproxy.py"), "--master", f"udpin:127.0.0.1:{port}",
+           "--logfile", str(workdir / f"{name}.tlog"), "--state-basedir", str(workdir / name), *extra]  # fmt: skip
+    (workdir / name).mkdir()
+    out = (workdir / f"{name}.out").open("w")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, text=True, env=env)
 
 
-def fly_with_mavproxy(tmp_path: Path, *modules: str) -> str:
-    """Scenario 5 (the head-on drone) on the SITL at 20x with the daemon; MAVProxy on the GCS link is
-    asked for its traffic every 2 s until the CAS has resumed the route. Its console, as text."""
-    cas, gcs = free_udp_port(), free_udp_port()
-    out = tmp_path / "mavproxy.out"
-    gcs_proc = mavproxy(gcs, tmp_path, *modules)
+def end(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
+    """Scenario 5 (the head-on drone) on the SITL at 20x with the daemon. On the GCS link, MAVProxy with
+    the module (asked for its traffic every 2 s until the CAS has resumed the route), which forwards
+    everything to a second, plain MAVProxy (``--out``). Both consoles, as text."""
+    cas, gcs, plain_port = free_udp_port(), free_udp_port(), free_udp_port()
+    out = tmp_path / "with.out"
+    plain = mavproxy(plain_port, tmp_path, "plain", "--load-module", "adsb")
+    gcs_proc = mavproxy(gcs, tmp_path, "with", "--load-module", f"{MODULE},adsb",
+                        "--out", f"udpout:127.0.0.1:{plain_port}")  # fmt: skip
     try:
         with process(daemon_args(cas, "multicopter", tmp_path / "logs", "--depart-at", "10"), tmp_path / "daemon.log"):
             sitl = ["sitl", "--scenario", str(SCENARIO_5), "--config", "multicopter",
                     "--cas", f"udpout:127.0.0.1:{cas}", "--gcs", f"udpout:127.0.0.1:{gcs}", "--no-link", "api",
                     "--speedup", str(SPEEDUP), "--duration", "3000"]  # fmt: skip
             with process(sitl, tmp_path / "sitl.log") as proc:
-                end = time.monotonic() + 150.0
-                while time.monotonic() < end and proc.poll() is None:
+                deadline = time.monotonic() + 150.0
+                while time.monotonic() < deadline and proc.poll() is None:
                     time.sleep(2.0)
                     assert gcs_proc.stdin is not None
-                    gcs_proc.stdin.write("adsb status\n" + ("cas tracks\n" if modules != ("adsb",) else ""))
+                    gcs_proc.stdin.write("adsb status\ncas tracks\n")
                     gcs_proc.stdin.flush()
                     if re.search(r"Mode GUIDED.*Mode AUTO", out.read_text(), re.S):
                         time.sleep(2.0)  # the resume's alert too
                         break
     finally:
-        gcs_proc.terminate()
-        try:
-            gcs_proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            gcs_proc.kill()
-            gcs_proc.wait()
-    return out.read_text()
+        end(gcs_proc)
+        end(plain)
+    return out.read_text(), (tmp_path / "plain.out").read_text()
 
 
 def test_mavproxy_shows_vehicle_modes_intruders_and_cas_alerts(tmp_path) -> None:
-    console = fly_with_mavproxy(tmp_path, MODULE, "adsb")
+    console, plain = fly_with_mavproxy(tmp_path)
     assert "Detected vehicle 1:1" in console and "Detected vehicle 1:196" in console, console[-3000:]
     modes = re.findall(r"Mode (\w+)", console)
     assert modes[:4] == ["LOITER", "AUTO", "GUIDED", "AUTO"], modes  # take-off, avoidance, resume
@@ -74,10 +83,13 @@ def test_mavproxy_shows_vehicle_modes_intruders_and_cas_alerts(tmp_path) -> None
     # the intruder: MAVProxy's own adsb module counts it; `cas tracks` lists it with its distance
     assert "total threat count: 1" in console
     assert re.search(r"track 1 DRN00001 emitter \d+ \d+ m away", console), console[-3000:]
-
-
-def test_without_the_module_mavproxy_shows_no_companion_alert(tmp_path) -> None:
-    """Why the module exists: MAVProxy's console prints STATUSTEXT of the autopilot (1:1) only."""
-    console = fly_with_mavproxy(tmp_path, "adsb")
-    assert "Mode GUIDED" in console and "Detected vehicle 1:196" in console
-    assert "UAM-CAS" not in console
+    # Why the module exists: the plain MAVProxy got the same messages and prints none of the alerts
+    # (its console shows STATUSTEXT of the autopilot, 1:1, only)
+    assert "Mode GUIDED" in plain and "Detected vehicle 1:196" in plain, plain[-2000:]
+    assert "UAM-CAS" not in plain
+    tlog = mavutil.mavlink_connection(str(tmp_path / "plain.tlog"))  # what it received and logged
+    texts = []
+    while (m := tlog.recv_match(type="STATUSTEXT")) is not None:
+        if m.get_srcComponent() == 196:
+            texts.append(m.text)
+    assert any(t.startswith("UAM-CAS CAUTION") for t in texts), texts

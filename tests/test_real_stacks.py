@@ -36,13 +36,8 @@ def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
     assert result["destination"] == "V2"
 
 
-@pytest.mark.realstack(wall_s=130)
-def test_arducopter_gcs_starts_the_flight_and_the_daemon_acquires_and_avoids(islands, tmp_path) -> None:
-    require_stack("ardupilot")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", gcs_start=True,
-                     speedup=SPEEDUP["ardupilot"], workdir=tmp_path)  # fmt: skip
-    assert "flight acquired" in actions(r) and "DepartOnRoute" not in " ".join(actions(r))
-    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
+# A ground station starting the flight on ArduCopter, the daemon acquiring it: the encounter script is
+# that ground station (MAVSDK 4), in tests/test_encounters.py.
 
 
 @pytest.mark.realstack(wall_s=130)
