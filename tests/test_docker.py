@@ -2,7 +2,7 @@
 (no bridge network: traffic stays on loopback), the services on host networking through
 docker/host-network.yml, the base image built from Debian packages (debootstrap + docker import, as
 no image can be pulled) and passed as the Dockerfile's BASE, the project as wheels built here. The
-SITL flies scenario 5, the daemon in its container avoids the drone, its events reach a subscriber
+SITL flies scenario 5, the daemon in its container avoids the drone, its manoeuvre reaches a subscriber
 on the host, every health check turns green. Everything started is stopped by PID / by compose."""
 
 from __future__ import annotations
@@ -90,9 +90,9 @@ def test_the_stack_comes_up_in_containers_and_avoids(tmp_path) -> None:
             def cas_log() -> str:
                 return run(["docker-compose", *files, "logs", "--no-color", "cas"], env, 60).stdout
 
-            wait_for(lambda: "ResumeRoute accepted" in cas_log(), 180, "the avoidance flown and the route resumed")
+            wait_for(lambda: "DescendAndHover to 218.8 m above V1" in cas_log(), 180, "the avoidance")
             log = cas_log()
-            assert "DescendAndHover to 218.8 m above V1" in log and "MQTT connected to mosquitto:" in log
+            assert "(666.8 m AMSL) accepted" in log and "MQTT connected to mosquitto:" in log
             wait_for(lambda: any(b"DescendAndHover" in p for _, p, _ in sub.received), 30, "MQTT on the host")
         finally:
             if sub is not None:

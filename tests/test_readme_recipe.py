@@ -1,6 +1,7 @@
 """The README's daemon-beside-SITL recipe, run as written: its two command lines are read from the
 README itself (a change there is tested here), with only the port made free and the daemon bound to
-loopback, as every test is. The daemon must avoid the head-on drone and resume the route."""
+loopback, as every test is. The daemon must avoid the head-on drone: its DescendAndHover accepted
+by the SITL (the resume is the other tests')."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def test_the_readme_recipe_avoids_the_headon_drone(tmp_path) -> None:
             procs.append(subprocess.Popen(as_run(daemon), cwd=ROOT, stdout=out, stderr=subprocess.STDOUT))
             procs.append(subprocess.Popen(as_run(sitl), cwd=ROOT, stdout=sitl_out, stderr=subprocess.STDOUT))
             end = time.monotonic() + 180.0
-            while time.monotonic() < end and not log_has(log, "ResumeRoute accepted"):
+            while time.monotonic() < end and not log_has(log, "DescendAndHover to 218.8 m above V1"):
                 assert all(p.poll() is None for p in procs), log.read_text()[-2000:]
                 time.sleep(1.0)
     finally:
@@ -51,5 +52,5 @@ def test_the_readme_recipe_avoids_the_headon_drone(tmp_path) -> None:
             p.terminate()
             p.wait(10)
     text = log.read_text()
-    assert "DescendAndHover" in text and "accepted" in text, text[-3000:]
-    assert text.index("DescendAndHover") < text.index("ResumeRoute accepted")
+    assert re.search(r"tactical DescendAndHover to 218\.8 m above V1 \(666\.8 m AMSL\) accepted", text), text[-3000:]
+    assert "took off on the cleared route" in text  # --depart-at 10: the daemon's own departure

@@ -81,8 +81,7 @@ class Encounter:
         s = self.system
         self.telemetry, self.action, self.mission = TelemetryAsync(s), ActionAsync(s), MissionRawAsync(s)
         self.transponder, self.direct = TransponderAsync(s), MavlinkDirectAsync(s)
-        heartbeat = await anext(aiter(self.direct.subscribe_message("HEARTBEAT")))
-        self.px4 = '"autopilot":12' in heartbeat.fields_json.replace(" ", "")
+        self.px4 = await self._autopilot_is_px4()
         # A stock ArduPilot port sends little until asked (its SRn rates): ask for what the checks read.
         # (PX4's links stream by their mode; a refusal there changes nothing.)
         tel = self.telemetry
@@ -99,6 +98,20 @@ class Encounter:
         self._record(self.mission.subscribe_mission_progress(), lambda p: setattr(f, "progress", p))
         self._record(self.telemetry.subscribe_status_text(), lambda t: f.cas_texts.append(t.text))
         return self
+
+    async def _autopilot_is_px4(self) -> bool:
+        """From the autopilot's own HEARTBEAT (component 1: the CAS's and the sensor's say nothing of it)."""
+        beats = self.direct.subscribe_message("HEARTBEAT")
+        try:
+            async with asyncio.timeout(self.args.connect_timeout):
+                async for hb in beats:
+                    if hb.component_id == 1:
+                        return f'"autopilot":{MAV_AUTOPILOT_PX4}' in hb.fields_json.replace(" ", "")
+        except TimeoutError:
+            raise SystemExit(f"FAIL no autopilot HEARTBEAT on {self.args.connect}") from None
+        finally:
+            await beats.aclose()
+        return False
 
     async def __aexit__(self, *exc: object) -> None:
         for t in self._tasks:
