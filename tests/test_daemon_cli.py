@@ -50,9 +50,11 @@ def test_a_signal_mid_flight_stops_the_daemon_cleanly(sig, tmp_path) -> None:
     stats = json.loads((logs / "stats.json").read_text())
     assert stats["flights"] == 1 and stats["flight_phase"] == "airborne"
     assert all(json.loads(line) for line in (logs / "events.jsonl").read_text().splitlines())
-    tlog = mavutil.mavlink_connection(str(logs / "session.tlog"))
-    n = 0
+    tlog = mavutil.mavlink_connection(str(logs / "session.tlog"))  # whole to its last frame, both sides
+    seen = set()
     while (m := tlog.recv_msg()) is not None:
         assert m.get_type() != "BAD_DATA"
-        n += 1
-    assert n > 100 and tlog.mav.total_receive_errors == 0
+        seen.add((m.get_srcComponent(), m.get_type()))
+    assert tlog.mav.total_receive_errors == 0
+    assert (1, "GLOBAL_POSITION_INT") in seen, seen  # received
+    assert {t for c, t in seen if c == 196} >= {"COMMAND_LONG"}, seen  # and sent (its stream requests)
