@@ -14,6 +14,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from tests.daemon_harness import SCENARIO_5, daemon_args, free_udp_port, process
+from uamcas_mav.tools.processes import stop
 
 MODULE = "uamcas_mav.integrations.mavproxy"
 SPEEDUP = 20.0
@@ -27,15 +28,6 @@ def mavproxy(port: int, workdir: Path, name: str, *extra: str) -> subprocess.Pop
     out = (workdir / f"{name}.out").open("w")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, text=True, env=env)
-
-
-def end(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
 
 
 def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
@@ -63,8 +55,8 @@ def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
                         time.sleep(2.0)  # the resume's alert too
                         break
     finally:
-        end(gcs_proc)
-        end(plain)
+        stop(gcs_proc)  # SIGTERM, then SIGKILL after 10 s
+        stop(plain)
     return out.read_text(), (tmp_path / "plain.out").read_text()
 
 

@@ -16,7 +16,7 @@ import platform
 import shutil
 import subprocess
 import time
-from collections import Counter, defaultdict
+from collections import Counter
 from typing import Any
 
 import aiomqtt
@@ -163,9 +163,9 @@ def measure(conn: Any, listen_s: float) -> dict[str, Any]:
 
 
 def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    link = defaultdict(int, {k: a["link"][k] + b["link"][k] for k in ("frames", "lost", "crc_errors")})
+    link = {k: a["link"][k] + b["link"][k] for k in ("frames", "lost", "crc_errors")}
     link["loss"] = link["lost"] / max(1, link["frames"] + link["lost"])
-    return {"rates": b["rates"], "link": dict(link), "clock": {**a["clock"], **b["clock"]}}
+    return {"rates": b["rates"], "link": link, "clock": {**a["clock"], **b["clock"]}}
 
 
 def probe_broker(url: str, problems: list[str]) -> dict[str, Any]:
