@@ -18,9 +18,10 @@ import yaml
 
 from tests.daemon_harness import free_udp_port, wait_for
 from tests.mqtt_broker import MOSQUITTO, free_tcp_port
+from tests.real_stacks import require_stack
 from uamcas_mav.islands import load_islands
 from uamcas_mav.tools.processes import stop
-from uamcas_mav.tools.stacks import vehicle_params
+from uamcas_mav.tools.stacks import stack_dir, vehicle_params
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = shutil.which("docker-compose")
@@ -62,6 +63,8 @@ def as_process(cmd: list[str], logs: Path) -> list[str]:
     out = [re.sub(names, r"\g<1>127.0.0.1:", a).replace("/logs", str(logs)).replace("$$", "$") for a in cmd]
     if out[0] == "uamcas":
         return [sys.executable, "-m", "uamcas_mav", *out[1:]]
+    if out[0] == "mavproxy.py":  # installed beside this Python (the image's PATH has it)
+        return [str(Path(sys.executable).parent / "mavproxy.py"), *out[1:]]
     return out
 
 
@@ -69,7 +72,7 @@ def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) ->
     port = {"cas": free_udp_port(), "mqtt": free_tcp_port(), "gcs": free_udp_port()}
     env = {"UAMCAS_CAS_PORT": str(port["cas"]), "UAMCAS_MQTT_PORT": str(port["mqtt"]),
            "UAMCAS_GCS_PORT": str(port["gcs"]), "UAMCAS_GCS_HOST": "127.0.0.1", "UAMCAS_SPEEDUP": "20"}  # fmt: skip
-    s = resolved(env)["services"]
+    s = resolved(env, "mavproxy")["services"]
     logs = tmp_path / "logs"
     logs.mkdir()
     # mosquitto with the repo's config: only where it listens and keeps its data differ outside a container
@@ -81,8 +84,9 @@ def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) ->
     procs: list[subprocess.Popen] = []
 
     def start(name: str, cmd: list[str]) -> None:
-        with (tmp_path / f"{name}.log").open("w") as fh:
-            procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, text=True))
+        with (tmp_path / f"{name}.log").open("w") as fh:  # stdin a pipe kept open: compose's tty for MAVProxy
+            procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT, text=True,
+                                          stdin=subprocess.PIPE, env={**os.environ, "PYTHONUNBUFFERED": "1"}))
 
     def healthy(name: str) -> bool:
         test = s[name]["healthcheck"]["test"]
@@ -94,15 +98,68 @@ def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) ->
         wait_for(lambda: healthy("mosquitto"), 20, "mosquitto's health check")
         start("cas", as_process(s["cas"]["command"], logs))
         assert not healthy("cas")  # no autopilot yet: unhealthy, though the process runs
+        (logs / "mavproxy").mkdir()  # the volume's folder (in the image, the user's)
+        start("mavproxy", as_process(s["mavproxy"]["command"], logs))  # the profile: between the SITL and a GCS
         start("sitl", as_process(s["sitl"]["command"], logs))
         wait_for(lambda: healthy("sitl") and healthy("cas"), 30, "the SITL's and the daemon's health checks")
         events = logs / "cas" / "events.jsonl"
         wait_for(lambda: events.exists() and "took off on the cleared route" in events.read_text(), 60, "take-off")
         assert "MQTT connected" in (tmp_path / "cas.log").read_text()
+        # the MAVProxy service shows the vehicle and, with the CAS module, the companion's own lines
+        console = tmp_path / "mavproxy.log"
+        wait_for(lambda: "CAS 1:196: UAM-CAS: DepartOnRoute route1" in console.read_text(), 30, "MAVProxy's console")
+        assert "Detected vehicle 1:1" in console.read_text() and (logs / "mavproxy" / "mav.tlog").stat().st_size > 0
         assert all(p.poll() is None for p in procs)
-        stop(procs.pop(2))  # the SITL gone: the daemon's link is lost and its check turns red
+        stop(procs.pop(3))  # the SITL gone: the daemon's link is lost and its check turns red
         time.sleep(1.0)
         wait_for(lambda: not healthy("cas"), 15, "the daemon unhealthy without its autopilot")
+    finally:
+        for p in reversed(procs):
+            stop(p)
+
+
+@pytest.mark.realstack(wall_s=120)
+def test_the_ardupilot_profile_runs_as_processes_and_avoids(tmp_path) -> None:
+    """Profile `ardupilot`: the ArduCopter binary (the volume from UAMCAS_ARDUPILOT_DIR) with the repo's
+    parameter file, its daemon departing by itself and the intruders' emitter, as compose starts them;
+    the binary's health check, then the daemon's, then the head-on drone avoided."""
+    require_stack("ardupilot")
+    s = resolved({"UAMCAS_SPEEDUP": "20"}, "ardupilot")["services"]
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    mounts = {"/ardupilot/": f"{stack_dir('ardupilot')}/",
+              "/etc/uamcas/arducopter-uamcas.parm": str(ROOT / "docker/arducopter-uamcas.parm")}  # fmt: skip
+
+    def cmd(name: str, argv: list[str]) -> list[str]:
+        out = as_process(argv, logs)
+        for inside, here in mounts.items():
+            out = [a.replace(inside, here) for a in out]
+        return [sys.executable if a == "python3" else a for a in out]
+
+    def healthy(name: str) -> bool:
+        test = s[name]["healthcheck"]["test"]
+        return subprocess.run(cmd(name, test[1:]), capture_output=True, timeout=20).returncode == 0
+
+    procs: list[subprocess.Popen] = []
+
+    def start(name: str, cwd: Path) -> None:
+        with (tmp_path / f"{name}.log").open("w") as fh:
+            procs.append(subprocess.Popen(cmd(name, s[name]["command"]), cwd=cwd, stdout=fh,
+                                          stderr=subprocess.STDOUT, text=True, start_new_session=True))  # fmt: skip
+
+    try:
+        assert s["ardupilot"]["working_dir"] == "/logs"
+        start("ardupilot", logs)
+        wait_for(lambda: healthy("ardupilot"), 30, "ArduCopter's health check (its SERIAL2 port)")
+        start("cas-ardupilot", ROOT)
+        start("emit-ardupilot", ROOT)
+        wait_for(lambda: healthy("cas-ardupilot"), 30, "the daemon's health check")
+        log = tmp_path / "cas-ardupilot.log"
+        wait_for(lambda: "DescendAndHover to 218.8 m above V1" in log.read_text(), 150, "the avoidance")
+        text = log.read_text()
+        assert "autopilot: ArduCopter" in text and "DepartOnRoute route1" in text, text[-2000:]
+        assert re.search(r"DescendAndHover to 218\.8 m above V1 \(666\.8 m AMSL\) accepted", text), text[-2000:]
+        assert all(p.poll() is None for p in procs), [p.args[:2] for p in procs if p.poll() is not None]
     finally:
         for p in reversed(procs):
             stop(p)

@@ -1,7 +1,7 @@
 """Every encounter script in scenarios/encounters/ flown as a user runs it: MAVSDK 4 on the vehicle's
-API link, the daemon beside it, against the built-in SITL and against ArduCopter where
-``../shared/ardupilot`` has it. The script's exit code is the verdict; a flight without the daemon
-must fail it (the criteria can fail)."""
+API link, the daemon beside it, against the built-in SITL and against ArduCopter and PX4 where
+``../shared`` has them. The script's exit code is the verdict; a flight without the daemon must fail
+it (the criteria can fail): on the built-in SITL and, as the PX4 baseline, on PX4."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 
 from tests.daemon_harness import daemon_args, free_udp_port, process
 from tests.real_stacks import SPEEDUP, require_stack
-from tests.test_real_stacks import SCENARIO_5, actions, assert_avoided
+from tests.test_real_stacks import SCENARIO_5, SCENARIO_7, actions, assert_avoided
 from uamcas_mav.tools.run_stack import fly_on_stack
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,15 +59,51 @@ def test_without_the_daemon_the_headon_script_fails(tmp_path) -> None:
     assert "NOT DescendAndHover NOT announced" in verdict and "inside warning" in verdict, verdict
 
 
+def pilot(script: Path, *more: str) -> list[str]:
+    return [sys.executable, str(script), "--connect", "{connect}", "--timeout", "900", *more]
+
+
 @pytest.mark.realstack(wall_s=190)
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
 def test_encounter_script_passes_on_arducopter(script, islands, tmp_path) -> None:
+    """The script is the ground station that starts the flight; the daemon acquires it."""
     require_stack("ardupilot")
-    pilot = [sys.executable, str(script), "--connect", "{connect}", "--timeout", "600"]
-    r = fly_on_stack(islands, scenario_of(script), "multicopter", "ardupilot", pilot=pilot,
+    r = fly_on_stack(islands, scenario_of(script), "multicopter", "ardupilot", pilot=pilot(script), gcs_start=True,
                      speedup=SPEEDUP["ardupilot"], workdir=tmp_path)  # fmt: skip
     assert r["pilot_rc"] == 0 and r["pilot_verdict"].startswith("PASS "), r["pilot_verdict"]
-    # the script was the ground station that started the flight: the daemon acquired it (tests/test_real_stacks.py)
     assert "flight acquired" in actions(r) and "DepartOnRoute" not in " ".join(actions(r))
     if scenario_of(script).name == SCENARIO_5.name:
         assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
+    if scenario_of(script).name == SCENARIO_7.name:
+        # the offset path is a guided target moved ahead as the vehicle flies (re-sent DO_REPOSITION)
+        assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "ParallelOffset 2000 m right")
+        assert r["cpa_horizontal_m"] > 900.0  # beside the drone on the offset path (the warning radius is 830 m)
+
+
+HEADON = ROOT / "scenarios/encounters/headon_drone.py"
+
+
+@pytest.mark.realstack(wall_s=480)
+@pytest.mark.xdist_group("px4")  # the PX4 flights one after the other: PX4 starved of CPU times its protocols out
+def test_headon_script_judges_px4_flown_by_the_daemon(islands, tmp_path) -> None:
+    """PX4: the daemon departs by itself (its mission upload, arming and start in PX4's convention),
+    avoids in OFFBOARD and resumes in MISSION; the script on PX4's GCS link only watches and judges."""
+    require_stack("px4")
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", pilot=pilot(HEADON, "--watch"),
+                     speedup=SPEEDUP["px4"], workdir=tmp_path)  # fmt: skip
+    assert r["pilot_rc"] == 0 and r["pilot_verdict"].startswith("PASS "), r["pilot_verdict"]
+    assert any(a.startswith("DepartOnRoute route1") for a in actions(r))
+    assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover")
+
+
+@pytest.mark.realstack(wall_s=220)
+@pytest.mark.xdist_group("px4")
+def test_headon_script_flies_px4_without_cas_and_fails(islands, tmp_path) -> None:
+    """PX4 without the daemon: the script as the pilot (upload in PX4's convention, arm, start) and the
+    baseline at once: the drone hits, and the script, stopped once the encounter is over, says FAIL."""
+    require_stack("px4")
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", cas=False, until_passed=True, pilot=pilot(HEADON),
+                     speedup=SPEEDUP["px4"], workdir=tmp_path)  # fmt: skip
+    assert r["events"] == [] and r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
+    assert r["pilot_rc"] == 1 and r["pilot_verdict"].startswith("FAIL head-on drone:"), r["pilot_verdict"]
+    assert "NOT DescendAndHover NOT announced" in r["pilot_verdict"] and "inside warning" in r["pilot_verdict"]

@@ -17,6 +17,7 @@ from uamcas_mav.tools.run_stack import fly_on_stack
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
+SCENARIO_7 = ROOT / "scenarios/airborne/07_drone_same_direction_predictable.toml"
 pytestmark = pytest.mark.realstack
 
 
@@ -36,8 +37,8 @@ def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
     assert result["destination"] == "V2"
 
 
-# A ground station starting the flight on ArduCopter, the daemon acquiring it: the encounter script is
-# that ground station (MAVSDK 4), in tests/test_encounters.py.
+# A ground station starting the flight on ArduCopter, the daemon acquiring it: the encounter scripts are
+# that ground station (MAVSDK 4), in tests/test_encounters.py; so is row 7's parallel offset on ArduCopter.
 
 
 @pytest.mark.realstack(wall_s=130)
@@ -48,44 +49,19 @@ def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> No
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
 
 
-@pytest.mark.realstack(wall_s=120)
-def test_arducopter_flies_a_parallel_offset_as_a_moving_guided_target(islands, tmp_path) -> None:
-    """Row 7 (a drone ahead, same direction): the offset path is a guided target moved ahead as the
-    vehicle flies (re-sent DO_REPOSITION), then the mission resumes; ArduCopter flies it."""
-    require_stack("ardupilot")
-    row7 = ROOT / "scenarios/airborne/07_drone_same_direction_predictable.toml"
-    r = fly_on_stack(islands, row7, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path)
-    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "ParallelOffset 2000 m right")
-    assert r["cpa_horizontal_m"] > 900.0  # beside the drone on the offset path (the warning radius is 830 m)
+# PX4 (daemon departs, avoids, resumes; and its baseline without CAS): flown with the head-on encounter
+# script on PX4's GCS link, in tests/test_encounters.py.
 
 
-@pytest.mark.realstack(wall_s=480)
-@pytest.mark.xdist_group("px4")  # the PX4 flights one after the other: PX4 starved of CPU times its protocols out
-def test_px4_offboard_avoidance_and_resume_in_mission(islands, tmp_path) -> None:
-    require_stack("px4")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", speedup=SPEEDUP["px4"], workdir=tmp_path)
-    assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover")
-
-
-def _baseline(islands, tmp_path, stack, config) -> None:
+@pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("quadplane", "tilt_rotor")])
+@pytest.mark.realstack(wall_s=60)
+def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
     """The baseline: a ground station starts the route, nobody avoids; flown until the encounter is over."""
     require_stack(stack)
     r = fly_on_stack(islands, SCENARIO_5, config, stack, cas=False, until_passed=True, speedup=SPEEDUP[stack],
                      workdir=tmp_path)  # fmt: skip
     assert r["events"] == [] and r["cpa_m"] is not None
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
-
-
-@pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("quadplane", "tilt_rotor")])
-@pytest.mark.realstack(wall_s=60)
-def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
-    _baseline(islands, tmp_path, stack, config)
-
-
-@pytest.mark.realstack(wall_s=220)
-@pytest.mark.xdist_group("px4")
-def test_without_cas_the_drone_hits_px4(islands, tmp_path) -> None:
-    _baseline(islands, tmp_path, "px4", "multicopter")
 
 
 @pytest.mark.realstack(wall_s=75)

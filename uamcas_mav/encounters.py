@@ -15,6 +15,7 @@ import argparse
 import asyncio
 import contextlib
 import math
+import signal
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -55,6 +56,7 @@ class Flight:
     modes: list[str] = field(default_factory=list)  # each change
     cas_texts: list[str] = field(default_factory=list)  # STATUSTEXT, long ones put together by MAVSDK
     progress: Any = None  # the last MissionProgress
+    mission_total = 0  # items of a mission read back (--watch), when the progress has no total
     took_off = False
     landed = False
     landed_position: Any = None
@@ -141,7 +143,11 @@ class Encounter:
 
     # ------------------------------------------------------------------ flying
     async def start_route(self, route: str) -> None:
-        """Upload the route as the stack expects it (docs/stacks.md), arm and start it, as a pilot does."""
+        """Upload the route as the stack expects it (docs/stacks.md), arm and start it, as a pilot does.
+        With ``--watch`` someone else starts the flight (the daemon's own ``--depart-at``): nothing is sent."""
+        if self.args.watch:
+            self._tasks.append(asyncio.create_task(self._learn_mission()))
+            return
         items = stack_mission(route_mission(self.islands.geography, route), "px4" if self.px4 else "ardupilot")
         await self.mission.upload_mission([_item(k, it) for k, it in enumerate(items)])
         deadline = time.monotonic() + 120.0
@@ -155,10 +161,33 @@ class Encounter:
                 await asyncio.sleep(2.0)
         await self.mission.start_mission()
 
+    async def _learn_mission(self) -> None:
+        """Watching: the mission someone else uploaded, read back once the flight is up (MAVSDK's
+        mission progress knows no total for a mission it did not transfer)."""
+        while not self.flight.took_off:
+            await asyncio.sleep(0.5)
+        for _ in range(5):
+            try:
+                self.flight.mission_total = len(await self.mission.download_mission())
+                return
+            except Exception:  # a transfer can time out on a busy link: ask again
+                await asyncio.sleep(2.0)
+
     async def until_landed(self, timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
-        while not self.flight.landed and time.monotonic() < end:
-            await asyncio.sleep(0.2)
+        """Until the landing, the time-out, or SIGINT / SIGTERM: a stopped script still judges what it
+        recorded (a CI run that ends the flight once the encounter is over)."""
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        try:
+            end = time.monotonic() + timeout_s
+            while not self.flight.landed and not stop.is_set() and time.monotonic() < end:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), 0.2)
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.remove_signal_handler(sig)
 
     # ------------------------------------------------------------------ judging
     def cpa(self) -> tuple[float, float, int] | None:
@@ -201,8 +230,9 @@ class Encounter:
 
     def mission_completed(self) -> Check:
         p = self.flight.progress
-        done = p is not None and p.total > 0 and p.current >= p.total - 1
-        return Check(done, f"mission item {p.current if p else '?'}/{p.total if p else '?'}")
+        total = (p.total if p is not None and p.total > 0 else 0) or self.flight.mission_total
+        done = p is not None and total > 0 and p.current >= total - 1
+        return Check(done, f"mission item {p.current if p else '?'}/{total or '?'}")
 
     def landed_at(self, vertiport: str, within_m: float) -> Check:
         p = self.flight.landed_position
@@ -224,6 +254,9 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--config", default="multicopter", help="the vehicle's configuration (its envelopes)")
     p.add_argument("--connect-timeout", type=float, default=30.0)
     p.add_argument("--timeout", type=float, default=600.0, help="wall seconds for the whole flight")
+    p.add_argument("--watch", action="store_true",
+                   help="do not start the flight, only judge it: the daemon departs by itself (--depart-at) "
+                        "or another ground station starts it")  # fmt: skip
     return p
 
 

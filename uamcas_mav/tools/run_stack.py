@@ -22,6 +22,7 @@ time of the same route without CAS; otherwise it is null.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import tempfile
 import time
@@ -59,15 +60,15 @@ def fly_on_stack(
     until_passed: bool = False,
     pilot: list[str] | None = None,
 ) -> dict[str, Any]:
-    """``pilot``: a program that flies the route on the GCS link instead of the built-in ground station
-    (an encounter script, ``scenarios/encounters/``); ``{connect}`` in it becomes the link's MAVSDK
-    URL. Its exit code and last line are in the result (``pilot_rc``, ``pilot_verdict``)."""
+    """``pilot``: a program on the GCS link in place of the built-in ground station (an encounter
+    script, ``scenarios/encounters/``); ``{connect}`` in it becomes the link's MAVSDK URL. It starts
+    the flight when ``gcs_start`` is set or there is no CAS; otherwise the daemon departs and the
+    program only watches (a script's ``--watch``). When the flight ends at the encounter
+    (``until_passed``) it gets SIGINT, to judge what it saw. Its exit code and last verdict line are
+    in the result (``pilot_rc``, ``pilot_verdict``)."""
     scenario = load_scenario(scenario_path, islands)
-    gcs_start = gcs_start or pilot is not None
     work = Path(workdir or tempfile.mkdtemp(prefix=f"uamcas-run-{stack}-"))
     work.mkdir(parents=True, exist_ok=True)
-    if stack == "px4" and cas and gcs_start:
-        raise UamcasError("px4: the ground-station start shares PX4's GCS link with the emitter; use the daemon's")
     truth, events = work / "truth.jsonl", work / "daemon" / "events.jsonl"
     started = time.monotonic()
     sp = start_stack(stack, islands, configuration, speedup=speedup, workdir=work)
@@ -98,15 +99,16 @@ def fly_on_stack(
         _wait_text(work / "emit.log", READY, emitter)
         flight_s = 2 * MAX_FLIGHT_SIM_S / speedup + 120
         if pilot is not None:
-            url = sp.gcs_url if cas or stack != "px4" else sp.daemon_url
-            cmd = [a.replace("{connect}", mavsdk_url(url)) for a in pilot]
+            cmd = [a.replace("{connect}", mavsdk_url(sp.gcs_url)) for a in pilot]
             with (work / "pilot.log").open("w") as fh:
                 procs.append(pilot_proc := subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True))
         elif not cas or gcs_start:
             items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
-            gcs.fly_mission(sp.gcs_url if cas or stack != "px4" else sp.daemon_url, items)
+            gcs.fly_mission(sp.gcs_url, items)
         _wait_flight(emitter, work / "daemon.log" if cas else None, flight_s, work)
         if pilot is not None:
+            if until_passed and pilot_proc.poll() is None:
+                pilot_proc.send_signal(signal.SIGINT)  # the encounter is over: judge it
             pilot_rc = pilot_proc.wait(timeout=120)  # it judges the landing it has just seen
     finally:
         for p in reversed(procs):

@@ -138,7 +138,7 @@ def _udp_free(port: int) -> bool:
 def _ports(stack: Stack, i: int) -> tuple[list[int], list[int]]:
     """(tcp, udp) ports instance ``i`` binds or is sent to."""
     if stack == "px4":
-        return [], [18570 + i, 14580 + i, 14540 + i, 14280 + i, 13030 + i, 19450 + i]
+        return [], [18570 + i, 14580 + i, 14540 + i, 14280 + i, 13030 + i, 19450 + i, *_px4_sensor_ports(i)]
     return [5760 + 10 * i, 5762 + 10 * i, 5763 + 10 * i], [5501 + 10 * i, 9002 + 10 * i, 9003 + 10 * i]
 
 
@@ -187,9 +187,11 @@ def start_stack(
             proc = subprocess.Popen(
                 cmd, cwd=work, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
             )
-            sp = StackProcess(stack, i, proc, work, f"udpin:127.0.0.1:{14540 + i}", f"udpout:127.0.0.1:{18570 + i}",
+            sensor, _ = _px4_sensor_ports(i)
+            sp = StackProcess(stack, i, proc, work, f"udpin:127.0.0.1:{14540 + i}", f"udpout:127.0.0.1:{sensor}",
                               f"udpout:127.0.0.1:{18570 + i}", i + 1, log)  # fmt: skip
-            if _wait_for(lambda log=log: "Startup script returned successfully" in _text(log), proc, 30):
+            started = _wait_for(lambda log=log: "Startup script returned successfully" in _text(log), proc, 30)
+            if started and _px4_sensor_link(run_dir, i, proc, log):
                 return sp
         else:
             parm = work / f"uamcas-{i}.parm"
@@ -207,6 +209,27 @@ def start_stack(
         sp.stop()
         start = i + 1 if i + 1 in pool else pool[0]
     raise UamcasError(f"{stack} SITL did not start; its last output:\n{last_error}")
+
+
+def _px4_sensor_ports(i: int) -> tuple[int, int]:
+    """(local, remote) UDP ports of the link the ADS-B receiver (``uamcas emit``) feeds on instance ``i``."""
+    return 18590 + i, 18600 + i
+
+
+def _px4_sensor_link(run_dir: Path, i: int, proc: subprocess.Popen, log: IO[str]) -> bool:
+    """A MAVLink link of its own for the ADS-B receiver, started in the running PX4 (its ``mavlink start``
+    through the instance's command client): PX4 answers a UDP link's last sender only, so a sensor on the
+    GCS link would take it from the ground station. Mode minimal: the receiver needs the vehicle's
+    position (GLOBAL_POSITION_INT), not the full stream. It is PX4's sixth and last link."""
+    local, remote = _px4_sensor_ports(i)
+    cmd = [str(run_dir / "bin" / "px4-mavlink"), "--instance", str(i), "start", "-u", str(local), "-o", str(remote),
+           "-m", "minimal", "-r", "40000"]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=20)
+    ready = f"mode: Minimal, data rate: 40000 B/s on udp port {local}"
+    if r.returncode == 0 and _wait_for(lambda: ready in _text(log), proc, 10):
+        return True
+    log.write(f"uamcas: PX4 sensor link on udp {local} did not start (rc {r.returncode}) {r.stdout}{r.stderr}\n")
+    return False
 
 
 def _text(log: IO[str]) -> str:
