@@ -13,6 +13,7 @@ from pathlib import Path
 from sim_vehicles.sitl import Sitl, log_summary
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.mavlink import signing
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.scenario import load_scenario
 from uamcas_mav.tools.health import write_status
@@ -72,6 +73,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--status-file", type=Path, default=None, help="rewrite this JSON every second (uamcas health: a health check)"
     )
+    signing.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -96,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep_peers=_lockstep_links(args, links),
         lockstep_timeout_s=args.lockstep_timeout,
         stock_links=tuple(n.strip() for n in args.stock_links.split(",") if n.strip()),
+        signing=signing.from_arguments(args),
     )
     sitl.until_landed = args.until_landed
     try:

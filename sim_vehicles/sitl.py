@@ -39,7 +39,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicles.autopilot import Autopilot
-from sim_vehicles.emitter import adsb_frames
+from sim_vehicles.emitter import adsb_frames, adsb_messages
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.placement import intruder_specs
 from sim_vehicles.sensor import DetectionSensor
@@ -47,6 +47,7 @@ from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
+from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.mavlink.udp import UdpLink
 from uamcas_mav.scenario import Scenario
 
@@ -91,6 +92,7 @@ class Sitl:
         lockstep_peers: tuple[str, ...] = (),
         lockstep_timeout_s: float = 10.0,
         stock_links: tuple[str, ...] = ("cas",),
+        signing: Signing | None = None,
     ) -> None:
         self.islands = islands
         self.scenario = scenario
@@ -99,6 +101,10 @@ class Sitl:
         self.rng = np.random.default_rng(seed)
         self.ap_codec = Codec(SYSTEM, AUTOPILOT_COMPONENT)
         self.sensor_codec = Codec(SYSTEM, SENSOR_COMPONENT)
+        self.signing = signing
+        if signing is not None:  # wall clock: the signature's timestamps are real time (the protocol's rule)
+            for codec in (self.ap_codec, self.sensor_codec):
+                signing.apply(codec, 0, time.time())
         self.autopilot = Autopilot(islands, configuration, self.ap_codec.mav, system=SYSTEM)
         self.intruders = IntruderSet(
             intruder_specs(islands, scenario, configuration, scenario.departure_s),
@@ -224,13 +230,16 @@ class Sitl:
             to = [n for n in self.links if n not in self._stock or ap.wants(n, adsb)]
             if len(batch):
                 # one batch of frames, packed into as few datagrams as an MTU allows, for every link
-                blob, ends = adsb_frames(batch, self.islands.geography.frame, self.sensor_codec.mav)
+                blob, ends = self._adsb(batch)
                 packed = list(datagrams(blob, ends))
                 for name in to:
                     for data in packed:
                         self.links[name].send_bytes(data)
             self._record_truth()
         if self.tick % round(1.0 / self.dt_s) == 0:
+            if self.signing is not None:
+                for codec in (self.ap_codec, self.sensor_codec):
+                    codec.tick(timestamp_of(time.time()))
             hb = self.sensor_codec.mav.heartbeat_encode(
                 mavlink.MAV_TYPE_ADSB, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
             )
@@ -238,6 +247,14 @@ class Sitl:
         self._telemetry(t)
         self._broadcast(ap.mission.tick(t), self.ap_codec)
         self.stats.steps += 1
+
+    def _adsb(self, batch: Any) -> tuple[bytes, Any]:
+        """The sweep's ADSB_VEHICLE frames and where each ends: as one batch, or one by one when signed."""
+        frame = self.islands.geography.frame
+        if not self.sensor_codec.signing:
+            return adsb_frames(batch, frame, self.sensor_codec.mav)
+        frames = [self.sensor_codec.encode(m) for m in adsb_messages(batch, frame, self.sensor_codec.mav)]
+        return b"".join(frames), np.cumsum([len(f) for f in frames])
 
     def _telemetry(self, t: float) -> None:
         """Each link's due streams; a message due on several links is built and encoded once."""

@@ -18,6 +18,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.signing import frames
 from uamcas_mav.mavlink.statustext import reassemble
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 
@@ -43,6 +44,7 @@ class UdpProxy:
         self.drop_to_sitl: Callable[[Any], bool] | None = None  # drop chosen daemon messages
         self.from_daemon: list[Any] = []
         self.to_daemon = 0
+        self._raw: dict[str, list[bytes]] = {"to": [], "from": []}  # every datagram, both ways
         self._codec = Codec(255, 0)
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -56,6 +58,8 @@ class UdpProxy:
         while not self._stop.is_set():
             for key, _ in sel.select(0.1):
                 data, addr = key.fileobj.recvfrom(65536)  # type: ignore[union-attr]
+                with self._lock:
+                    self._raw["to" if key.fileobj is self.sitl_side else "from"].append(data)
                 if key.fileobj is self.sitl_side:
                     self.sitl_addr = addr
                     if not self.cut:
@@ -70,6 +74,19 @@ class UdpProxy:
                     if self.drop_to_sitl is not None and any(self.drop_to_sitl(m) for m in msgs):
                         continue
                     self.sitl_side.sendto(data, self.sitl_addr)
+
+    def to_daemon_frames(self) -> list[bytes]:
+        """The frames the SITL sent towards the daemon, as bytes."""
+        return self._frames("to")
+
+    def daemon_frames(self) -> list[bytes]:
+        """The frames the daemon sent, as bytes."""
+        return self._frames("from")
+
+    def _frames(self, way: str) -> list[bytes]:
+        with self._lock:
+            raw = list(self._raw[way])
+        return [f for d in raw for f in frames(d)[0]]
 
     def inject(self, data: bytes) -> None:
         self.daemon_side.sendto(data, self.daemon_addr)

@@ -22,6 +22,9 @@ BAD = [
     (["--mqtt", "ftp://x"], "'ftp://x': expected mqtt://HOST[:PORT]"),
     (["--islands", "/nonexistent"], "/nonexistent/geography.toml"),
     (["--traffic", "udpin:999.1.1.1:5"], "'999.1.1.1' is neither an IP address nor a host name that resolves"),
+    (["--signing-key", "/nonexistent.key"], "/nonexistent.key: No such file or directory"),
+    (["--signing-key", "/dev/null"], "/dev/null: empty; put 64 hex digits or a passphrase in it"),
+    (["--require-signing"], "--require-signing needs --signing-key FILE"),
 ]
 
 

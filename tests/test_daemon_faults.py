@@ -8,6 +8,7 @@ import datetime
 import json
 import os
 import random
+import socket
 import subprocess
 import sys
 import time
@@ -140,7 +141,24 @@ def hostile(proxy: UdpProxy) -> dict[str, int]:
         proxy.inject(adsb(777_777, 48.6 if k % 2 else 48.8, 12.2, b"DRN77777" if k % 3 else b"BRD77777"))
         sent["flap"] += 1
         time.sleep(0.01)
+    gimbal = Codec(1, 154)  # another component of the vehicle sending a position: not the own state
+    for k in range(20):
+        proxy.inject(gimbal.encode(gimbal.mav.global_position_int_encode(k, 480000000, 110000000, 0, 0, 0, 0, 0, 0)))
+        sent["other_component"] = sent.get("other_component", 0) + 1
     return sent
+
+
+def impostor(daemon_port: int, n: int = 20) -> None:
+    """Another address claiming to be the autopilot (1:1, ArduPilot) with a position of its own."""
+    fake = Codec(1, 1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for k in range(n):
+            s.sendto(fake.encode(fake.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                                           M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4)),
+                     ("127.0.0.1", daemon_port))  # fmt: skip
+            s.sendto(fake.encode(fake.mav.global_position_int_encode(k, 480000000, 110000000, 0, 0, 0, 0, 0, 0)),
+                     ("127.0.0.1", daemon_port))  # fmt: skip
+            time.sleep(0.02)
 
 
 def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
@@ -149,9 +167,15 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
     def attack(proxy, sitl, logs):
         wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
         sent.update(hostile(proxy))
+        impostor(proxy.daemon_addr[1])
 
     _, logs = fly(tmp_path, during=attack)
     s = stats(logs)
+    # Another address claiming the autopilot's ids: one alert, no takeover; a gimbal's position ignored.
+    impostors = [e for e in events(logs) if e["action"] == "impostor"]
+    assert len(impostors) == 1 and "another HEARTBEAT as the autopilot 1:1 from 127.0.0.1:" in impostors[0]["detail"]
+    assert s["daemon"]["impostor_heartbeats"] >= 1 and s["link"]["foreign_peer"] >= 40, (s["daemon"], s["link"])
+    assert s["daemon"]["own_state_other_component"] == sent.pop("other_component")
     done = executed(logs)
     assert done[0].startswith("TurnTo") and done[-1] == "ResumeRoute", done
     assert s["codec"].get("bad_data", 0) + s["codec"].get("truncated", 0) + s["codec"].get("malformed", 0) >= 200

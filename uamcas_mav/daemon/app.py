@@ -51,12 +51,17 @@ from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
+from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.mavlink.statustext import statustext_chunks
+from uamcas_mav.mavlink.udp import UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
 from uamcas_mav.tools.health import write_status
 
 M = mavlink
 COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE
+MASTER_LINK_ID, TRAFFIC_LINK_ID = 0, 1  # the signature's link ids of the daemon's two links
+FOREIGN_LOOKS_PER_S = 20  # datagrams from other addresses looked into a second, for the impostor alert
+IMPOSTOR_REPEAT_S = 60.0  # one alert an address a minute
 _log = logging.getLogger("uamcas.daemon")
 SEVERITY = {
     AlertLevel.INFO: M.MAV_SEVERITY_INFO,
@@ -92,13 +97,17 @@ class Daemon:
         vehicle_id: str = "sys1",
         traffic: Endpoint | None = None,
         status_file: Path | None = None,
+        signing: Signing | None = None,
     ) -> None:
         self.islands = islands
+        self.signing = signing
         self.status_file = status_file
         self.configuration = configuration
         geo = islands.geography
         self.frame = geo.frame
         self.codec = Codec(1, COMPONENT)
+        if signing is not None:
+            signing.apply(self.codec, MASTER_LINK_ID, time.time())
         self.master = master
         self.traffic_endpoint = traffic
         self.lockstep = lockstep
@@ -132,6 +141,10 @@ class Daemon:
         )
         self.link: Link | None = None
         self.traffic_link: Link | None = None
+        self.traffic_codec: Codec | None = None
+        self._foreign_codec = Codec(1, COMPONENT)  # decodes what other addresses send, for the alert only
+        self._foreign_window_s, self._foreign_looks = -math.inf, 0
+        self._impostors: dict[str, float] = {}  # address -> when it was last reported
         self._outbox: list[Any] = []
         self._lockstep_t_s = 0.0
         self._limits_checked = False
@@ -164,8 +177,13 @@ class Daemon:
                 if self.tlog is not None:
                     link.tap = self.tlog.write
                 link.on_burst = self._burst
+                if isinstance(link, UdpLink):
+                    link.on_foreign = self._foreign
                 if self.traffic_endpoint is not None:
-                    traffic = open_link(self.traffic_endpoint, Codec(1, COMPONENT), self._on_traffic, "traffic")
+                    self.traffic_codec = codec = Codec(1, COMPONENT)
+                    if self.signing is not None:
+                        self.signing.apply(codec, TRAFFIC_LINK_ID, time.time())
+                    traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic")
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
                 _log.info("%s %s (%s)", LISTENING, self.master, "lockstep" if self.lockstep else "free-running")
@@ -212,6 +230,7 @@ class Daemon:
             "adsb": dict(self.tracks.stats),
             "own_state_rejected": self.own.rejected,
             "codec": dict(self.codec.errors),
+            "signing": self._signing_counts(),
             "link": dict(link.stats) if link is not None else {},
             "traffic_link": dict(self.traffic_link.stats) if self.traffic_link is not None else {},
             "streams": self.streams.report(self._timer()),
@@ -224,6 +243,11 @@ class Daemon:
             "mqtt": {**self.mqtt.stats, **self.mqtt.outbox.stats} if self.mqtt else {},
             "link_losses": self.watch.losses,
         }
+
+    def _signing_counts(self) -> dict[str, Any]:
+        """Frames taken and dropped by the signature check, per link (empty without a key)."""
+        codecs = {"master": self.codec, "traffic": self.traffic_codec}
+        return {k: dict(c.verifier.counts) for k, c in codecs.items() if c is not None and c.verifier is not None}
 
     async def _housekeeping(self) -> None:
         """Free-running, 1 Hz on the monotonic clock: own heartbeat, link watch, steps without input.
@@ -238,8 +262,8 @@ class Daemon:
                 continue
             if self.handler is None and not said_waiting and time.monotonic() - started >= NO_AUTOPILOT_SAY_S:
                 said_waiting = True  # what it waits for, once (the link watch reports later outages)
-                _log.warning("no autopilot HEARTBEAT on %s after %.0f s: waiting for one (is the autopilot sending "
-                             "to this address?)", self.master, NO_AUTOPILOT_SAY_S)  # fmt: skip
+                _log.warning("no autopilot HEARTBEAT on %s after %.0f s: waiting for one (%s)", self.master,
+                             NO_AUTOPILOT_SAY_S, self._why_no_autopilot())  # fmt: skip
             self._heartbeat_out()
             if self.watch.poll(time.monotonic()):
                 self._link_lost()
@@ -249,7 +273,47 @@ class Daemon:
                 self._want_step()
                 self._burst()
 
+    def _foreign(self, data: bytes, addr: tuple[str, int]) -> None:
+        """A datagram from an address that is not the autopilot's: dropped by the link. A HEARTBEAT in it
+        that claims the autopilot's ids is an alert (once per address a minute), never a takeover.
+        Looked into at most FOREIGN_LOOKS_PER_S times a second: a flood from elsewhere costs little."""
+        if self.autopilot_system is None:
+            return
+        now = time.monotonic()
+        if now - self._foreign_window_s >= 1.0:
+            self._foreign_window_s, self._foreign_looks = now, 0
+        if self._foreign_looks >= FOREIGN_LOOKS_PER_S:
+            self.stats["foreign_not_examined"] += 1
+            return
+        self._foreign_looks += 1
+        for m in self._foreign_codec.decode(data):
+            if (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.autopilot_system
+                    and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1):  # fmt: skip
+                self.stats["impostor_heartbeats"] += 1
+                who = f"{addr[0]}:{addr[1]}"
+                if now - self._impostors.get(who, -math.inf) < IMPOSTOR_REPEAT_S:
+                    continue
+                self._impostors[who] = now
+                text = f"another HEARTBEAT as the autopilot {self.autopilot_system}:1 from {who}: ignored"
+                _log.warning("%s (the autopilot is %s)", text, self.link.peer if self.link is not None else "?")
+                self._event(self._now(), self.engine.phase.value, "impostor", None, text)
+                self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
+                self._publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
+                self._flush_free()
+
+    def _why_no_autopilot(self) -> str:
+        v = self.codec.verifier
+        if v is not None and v.counts["bad_signature"]:
+            return f"{v.counts['bad_signature']} frames failed the signature check: is the key the vehicle's?"
+        if v is not None and v.counts["unsigned_dropped"]:
+            return f"{v.counts['unsigned_dropped']} unsigned frames dropped: --require-signing, is the vehicle signing?"
+        return "is the autopilot sending to this address?"
+
     def _heartbeat_out(self) -> None:
+        if self.signing is not None:  # the signature's timestamps follow the wall clock (the protocol's rule)
+            for codec in (self.codec, self.traffic_codec):
+                if codec is not None:
+                    codec.tick(timestamp_of(time.time()))
         msg = self.codec.mav.heartbeat_encode(
             M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
         )
@@ -307,6 +371,9 @@ class Daemon:
             self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "autopilot")
             self._want_step()
         elif t == "GLOBAL_POSITION_INT":
+            if msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:  # own state is the autopilot's alone
+                self.stats["own_state_other_component"] += 1
+                return
             self.own.update(msg)
             if self.clock.observe(msg.time_boot_ms / 1000.0):
                 self._rebooted()

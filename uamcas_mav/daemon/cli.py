@@ -17,6 +17,7 @@ from uamcas_mav.daemon.app import Daemon
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.mavlink import signing
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mqtt.publisher import parse_mqtt_url
 
@@ -66,6 +67,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="text",
         help="json: one JSON object a line (t, level, logger, msg) for a log shipper",
     )
+    signing.add_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -110,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         vehicle_id=args.vehicle_id,
         traffic=parse_endpoint(args.traffic) if args.traffic else None,
         status_file=args.status_file,
+        signing=signing.from_arguments(args),
     )
 
     # What start-up built (islands, pymavlink's dialect, pyproj) lives as long as the process: out of the

@@ -12,6 +12,8 @@ from collections import Counter
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from uamcas_mav.mavlink.signing import Verifier
+
 MAVLinkMessage = mavlink.MAVLink_message
 
 #: decoded straight from the datagram (``_fast``): the messages a companion receives by the thousand
@@ -87,6 +89,28 @@ class Codec:
         self._stream.robust_parsing = True
         self.errors: Counter[str] = Counter()
         self.fast = True  # the fast path for the hot messages (False: pymavlink for everything)
+        self.verifier: Verifier | None = None  # with a signing key: which incoming frames to take
+
+    def sign(self, key: bytes, link_id: int, timestamp: int) -> None:
+        """Sign every frame sent from now on (pymavlink signs outgoing frames correctly) and check every
+        frame received (``Verifier``, not pymavlink's check). ``timestamp``: the local clock's, in the
+        protocol's units (``signing.timestamp_of``)."""
+        s = self._tx.signing
+        s.secret_key, s.link_id, s.sign_outgoing = key, link_id, True
+        s.timestamp = max(s.timestamp, timestamp)
+        if self.verifier is None:
+            self.verifier = Verifier(key)
+        self.verifier.advance(timestamp)
+
+    def tick(self, timestamp: int) -> None:
+        """The local clock moved: the timestamps sent and the oldest new stream accepted follow it."""
+        if self.verifier is not None:
+            self._tx.signing.timestamp = max(self._tx.signing.timestamp, timestamp)
+            self.verifier.advance(timestamp)
+
+    @property
+    def signing(self) -> bool:
+        return bool(self._tx.signing.sign_outgoing)
 
     @property
     def mav(self) -> mavlink.MAVLink:
@@ -118,7 +142,7 @@ class Codec:
         parsed the whole datagram (``tests/test_codec_fast.py``)."""
         good, at = self._fast(datagram) if self.fast else ([], 0)
         if at == len(datagram):
-            return good
+            return self._verified(good)
         rx = self._rx
         rx.buf = bytearray()
         rx.buf_index = 0
@@ -127,7 +151,14 @@ class Codec:
         good += self._parse(rx, datagram[at:] if at else datagram)
         if rx.buf_len() > 0:
             self.errors["truncated"] += 1
-        return good
+        return self._verified(good)
+
+    def _verified(self, msgs: list[MAVLinkMessage]) -> list[MAVLinkMessage]:
+        """With a key, only the frames the verifier takes, each judged on its bytes as received."""
+        v = self.verifier
+        if v is None or not msgs:
+            return msgs
+        return [m for m in msgs if v.accept(bytes(m.get_msgbuf()))]
 
     def _fast(self, data: bytes) -> tuple[list[MAVLinkMessage], int]:
         """The leading run of well-formed hot frames, decoded as pymavlink's ``decode`` would; and where
@@ -165,7 +196,7 @@ class Codec:
 
     def decode_stream(self, chunk: bytes) -> list[MAVLinkMessage]:
         """A byte stream (TCP, serial): frames may span reads, so here the framing state is kept."""
-        return self._parse(self._stream, chunk)
+        return self._verified(self._parse(self._stream, chunk))
 
     def _parse(self, parser: mavlink.MAVLink, data: bytes) -> list[MAVLinkMessage]:
         try:

@@ -53,6 +53,8 @@ class UdpLink:
         self.systems_seen: set[tuple[int, int]] = set()  # (system, component) heard on this link
         self.tap: Tap | None = None
         self.on_burst: Callable[[], None] | None = None
+        #: udpin: a datagram from an address other than the peer's, before it is dropped (an alert's chance)
+        self.on_foreign: Callable[[bytes, tuple[str, int]], None] | None = None
         self._corked: list[bytes] | None = None
 
     async def __aenter__(self) -> UdpLink:
@@ -170,6 +172,8 @@ class UdpLink:
             self.peer = addr  # udpin: the first sender becomes the peer
         elif addr != self.peer:
             self.stats["foreign_peer"] += 1
+            if self.on_foreign is not None:
+                self.on_foreign(data, addr)
             return
         self.stats["rx_datagrams"] += 1
         deliver(self, self.codec.decode(data), self._handler)

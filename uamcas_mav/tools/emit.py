@@ -32,9 +32,11 @@ from sim_vehicles.follow import FlightFollower
 from uamcas_mav.daemon.inputs import OwnTracker
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.mavlink import signing as signing_options
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.mavlink.link import Link, open_link
+from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.scenario import load_scenario
 
 M = mavlink
@@ -56,11 +58,15 @@ class Emitter:
         truth: IO[str] | None = None,
         until_landed: bool = False,
         until_passed: bool = False,
+        signing: Signing | None = None,
     ) -> None:
         self.islands = islands
         self.follower = follower
         self.frame = islands.geography.frame
         self.codec = Codec(system, M.MAV_COMP_ID_ADSB)
+        self.signing = signing
+        if signing is not None:
+            signing.apply(self.codec, 0, time.time())
         self.to, self.ownship = to, ownship
         self.own = OwnTracker(self.frame)
         self.truth = truth
@@ -92,6 +98,7 @@ class Emitter:
                     await asyncio.wait_for(self.done.wait(), 1.0)
 
     def _heartbeat(self) -> None:
+        self.codec.tick(timestamp_of(time.time()))  # signed: the timestamps follow the wall clock
         hb = self.codec.mav.heartbeat_encode(M.MAV_TYPE_ADSB, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
         for link in {id(x): x for x in (self._own_link, *self._to_links) if x is not None}.values():
             link.send(hb)
@@ -171,6 +178,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="stop once every intruder has appeared and passed (opening, beyond 3 km): a baseline's CPA",
     )
     p.add_argument("--islands", type=Path, default=None)
+    signing_options.add_arguments(p)
     p.set_defaults(func=main)
 
 
@@ -184,7 +192,8 @@ def main(args: argparse.Namespace) -> int:
     with contextlib.ExitStack() as files:
         truth = files.enter_context(args.truth.open("w", buffering=1)) if args.truth else None
         emitter = Emitter(islands, follower, to, ownship, system=args.system, truth=truth,
-                          until_landed=args.until_landed, until_passed=args.until_passed)  # fmt: skip
+                          until_landed=args.until_landed, until_passed=args.until_passed,
+                          signing=signing_options.from_arguments(args))  # fmt: skip
 
         async def run() -> None:
             task = asyncio.create_task(emitter.run(), name="emitter")
