@@ -14,6 +14,7 @@ until they are within ``stop_m``; then they turn away at their own speed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -134,6 +135,14 @@ class Log:
 
     def first_time(self, phase: str) -> float | None:
         return next((t for t, p in self.changes() if p == phase), None)
+
+
+def ungated(islands: Islands) -> Islands:
+    """The islands with the track table's plausibility gates (class speed, jump) opened wide: for tests
+    of the decision tree whose scripted intruders are geometry, not physics — a pursuer that keeps pace
+    with a 67 m/s tilt-rotor, an id re-placed anywhere at once. The gates have tests of their own."""
+    tr = dataclasses.replace(islands.intruders.tracking, speed_gate_factor=1e6, jump_slack_m=1e12)
+    return dataclasses.replace(islands, intruders=dataclasses.replace(islands.intruders, tracking=tr))
 
 
 def start_state(islands: Islands, configuration: str, location: str) -> IdealOwnship:

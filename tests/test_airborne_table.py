@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import CONFIGS
-from tests.harness import DT_S, Log, place, run, start_state
+from tests.harness import DT_S, Log, place, run, start_state, ungated
 from uamcas_mav.core.airborne import AirborneEngine
 from uamcas_mav.core.outputs import (
     AlertLevel,
@@ -121,7 +121,7 @@ def fly_row(islands, row: Row, config: str) -> tuple[AirborneEngine, Log]:
         row.unpredictable,
         stop,
     )
-    engine = AirborneEngine(islands, config)
+    engine = AirborneEngine(ungated(islands), config)  # the scripted pursuer keeps pace with the ownship
     return engine, run(engine, own, [intruder], islands, until_s=900.0)
 
 

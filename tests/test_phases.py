@@ -10,13 +10,14 @@ from hypothesis import HealthCheck, event, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
+from tests.harness import ungated
 from uamcas_mav.core.airborne import AirborneEngine
 from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.core.phases import RANK, TRANSITIONS, Phase, check_transition, is_escalation
 from uamcas_mav.errors import IllegalTransition
 from uamcas_mav.islands import load_islands
 
-ISLANDS = load_islands()
+ISLANDS = ungated(load_islands())  # `place` re-places an id anywhere at once: the phase machine, not the gates
 CONFIG = "vectored_thrust"
 
 

@@ -8,6 +8,7 @@ Each test is one flight of several sim minutes at the stack's own speed-up; they
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -42,11 +43,19 @@ def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
 
 
 @pytest.mark.realstack(wall_s=130)
-def test_arducopter_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> None:
+def test_arducopter_signed_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> None:
+    """Signed: the key given to ArduCopter with SETUP_SIGNING on SERIAL0; the daemon on SERIAL2 requires
+    signatures and the emitter on SERIAL1 signs. Every frame the daemon took was signed with the key."""
     require_stack("ardupilot")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path)
+    key = tmp_path / "vehicle.key"
+    key.write_text("uamcas signed ArduCopter flight\n")
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path,
+                     signing_key=key)  # fmt: skip
     assert any(a.startswith("DepartOnRoute route1") for a in actions(r))
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
+    signing = json.loads((tmp_path / "daemon" / "stats.json").read_text())["signing"]["master"]
+    assert signing["signed"] > 1000 and signing.get("bad_signature", 0) == 0, signing
+    assert signing.get("unsigned", 0) == 0, signing  # ArduCopter signs everything once it has a key
 
 
 # PX4 (daemon departs, avoids, resumes; and its baseline without CAS): flown with the head-on encounter

@@ -11,6 +11,7 @@ the real ArduCopter SITL (SERIAL2), the same client code against both:
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import time
 from collections.abc import Iterator
 
@@ -20,6 +21,8 @@ from pymavlink import mavutil
 from tests.real_stacks import require_stack
 from tests.sitl_process import free_udp_port, sitl_process
 from uamcas_mav.mavlink.route_mission import item_message, route_mission, stack_mission
+from uamcas_mav.mavlink.signing import timestamp_of
+from uamcas_mav.tools.gcs import setup_signing
 from uamcas_mav.tools.stacks import start_stack
 
 M = mavutil.mavlink
@@ -27,12 +30,18 @@ STREAMED = {"GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "ADSB_VEHIC
 
 
 @contextlib.contextmanager
-def companion_port(kind: str, islands, tmp_path) -> Iterator[object]:
-    """A pymavlink connection where a companion computer sits: the SITL's CAS link or ArduCopter's SERIAL2."""
+def companion_port(kind: str, islands, tmp_path, key: bytes | None = None) -> Iterator[object]:
+    """A pymavlink connection where a companion computer sits: the SITL's CAS link or ArduCopter's SERIAL2.
+    With ``key``: the vehicle signs (the SITL's --signing-key --require-signing; ArduCopter's SETUP_SIGNING
+    on SERIAL0, after which its other ports take signed frames only)."""
     if kind == "builtin":
         port = free_udp_port()
+        signed = []
+        if key is not None:
+            (kf := tmp_path / "vehicle.key").write_text(key.hex())
+            signed = ["--signing-key", str(kf), "--require-signing"]
         with sitl_process("--config", "multicopter", "--cas", f"udpout:127.0.0.1:{port}", "--no-link", "gcs",
-                          "--no-link", "api", "--speedup", "10"):  # fmt: skip
+                          "--no-link", "api", "--speedup", "10", *signed):  # fmt: skip
             conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=196)
             try:
                 yield conn
@@ -42,6 +51,8 @@ def companion_port(kind: str, islands, tmp_path) -> Iterator[object]:
     require_stack("ardupilot")
     sp = start_stack("ardupilot", islands, "multicopter", speedup=10, workdir=tmp_path)
     try:
+        if key is not None:
+            setup_signing(sp.gcs_url, key)
         conn = mavutil.mavlink_connection(sp.daemon_url, source_system=1, source_component=196)
         try:
             yield conn
@@ -134,3 +145,24 @@ def test_mission_item_zero_is_home(kind, islands, tmp_path) -> None:
         assert [m.command for m in got[1:]] == [i.command for i in items[1:]]
         assert ack(conn, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_MISSION_CURRENT, 500_000) == 0
         assert wait_msg(conn, "MISSION_CURRENT").total == len(items) - 1  # home left out
+
+
+@pytest.mark.parametrize("kind", ["builtin", "arducopter"])
+def test_a_signing_vehicle_answers_signed_commands_only(kind, islands, tmp_path) -> None:
+    """Once the vehicle has a key, an unsigned COMMAND_LONG on the companion port gets no answer, the
+    same command signed with the key is ACKed: ArduCopter (SETUP_SIGNING) and the built-in SITL alike."""
+    key = hashlib.sha256(b"stock port signing").digest()
+    with companion_port(kind, islands, tmp_path, key) as conn:
+
+        def acks(n: int = 4) -> int:
+            got = 0
+            for _ in range(n):
+                conn.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                           0, 0, 0, 0, 0, 0)  # fmt: skip
+                got += conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0) is not None
+            return got
+
+        assert conn.wait_heartbeat(timeout=15) is not None  # the vehicle's, signed: taken (no key here yet)
+        assert acks() == 0
+        conn.setup_signing(key, sign_outgoing=True, initial_timestamp=timestamp_of(time.time()))
+        assert acks() == 4

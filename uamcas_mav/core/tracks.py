@@ -2,7 +2,10 @@
 
 Bad updates are dropped and counted by reason, never raised: they come from the sensor, not
 from the caller. Reasons: ``nonfinite`` (NaN/inf), ``negative_speed``, ``implausible`` (speed
-or climb beyond the Island 3 gates, or a coordinate beyond 1e12 m), ``unknown_class``,
+or climb beyond the Island 3 gates, or a coordinate beyond 1e12 m), ``class_speed`` (3-D speed
+beyond ``speed_gate_factor`` times the reported class's fastest: its maximum, dive or stoop),
+``jump`` (a report of a known track farther from its last position than that speed allows in the
+time between, plus ``jump_slack_m``: the track stays on its last plausible state), ``unknown_class``,
 ``future`` (observed after ``now``), ``stale`` (older than the maximum track age on arrival),
 ``duplicate`` (same id twice in one batch: the newest observation is kept), ``out_of_order``
 (not newer than what the table has);
@@ -16,6 +19,8 @@ duplicates, new tracks) run only when the cheap check fails.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -26,6 +31,8 @@ DROP_REASONS = (
     "nonfinite",
     "negative_speed",
     "implausible",
+    "class_speed",
+    "jump",
     "unknown_class",
     "future",
     "stale",
@@ -43,6 +50,15 @@ class TrackTable:
         tr = self._tracking = intruders.tracking
         codes = sorted(c.code for c in intruders.classes.values())
         self.class_codes = np.array(codes, np.int64)
+        fastest = {c.code: max(c.max_speed_m_s, c.dive_m_s, c.stoop_m_s) for c in intruders.classes.values()}
+        self._vmax = np.array([fastest[c] * tr.speed_gate_factor for c in codes])  # by class column
+        self._jump_slack_m = tr.jump_slack_m
+        # Quick bounds, one comparison a field in the range check: a speed and a climb each within the
+        # slowest class's gate / sqrt 2 is plausible for every class (3-D); a jump of at most the slack /
+        # sqrt 3 in every axis is within any reach. Reports beyond them are judged exactly, not dropped.
+        quick_v = float(self._vmax.min()) / math.sqrt(2.0)
+        self._quick_jump_m = tr.jump_slack_m / math.sqrt(3.0)
+        self._max_speed, self._max_climb = tr.max_plausible_speed_m_s, tr.max_plausible_climb_m_s
         self._codes_f = self.class_codes.astype(np.float64)  # class codes travel as floats in a batch
         self._contiguous_codes = codes == list(range(codes[0], codes[-1] + 1))
         self.drops: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
@@ -59,10 +75,11 @@ class TrackTable:
         self.synced_at: float | None = None
         self.newest_first_seen = -np.inf  # upper bound of first_seen: "all trusted" in one comparison
         # Range of t, x, y, z, speed, course, vz, class code (t's bounds are set per batch).
-        self._lo = np.array([0.0, -_BIG, -_BIG, -_BIG, 0.0, -_BIG, -tr.max_plausible_climb_m_s, codes[0]])[:, None]
-        self._hi = np.array(
-            [0.0, _BIG, _BIG, _BIG, tr.max_plausible_speed_m_s, _BIG, tr.max_plausible_climb_m_s, codes[-1]]
-        )[:, None]
+        climb = min(tr.max_plausible_climb_m_s, quick_v)
+        self._lo = np.array([0.0, -_BIG, -_BIG, -_BIG, 0.0, -_BIG, -climb, codes[0]])[:, None]
+        self._hi = np.array([0.0, _BIG, _BIG, _BIG, min(tr.max_plausible_speed_m_s, quick_v), _BIG, climb, codes[-1]])[
+            :, None
+        ]
 
     @property
     def size(self) -> int:
@@ -96,13 +113,17 @@ class TrackTable:
         if steady:  # every live track, each newer than the table: folded into the one check below
             valid[0] &= (ids == self.track_id) & (fields[0] > self.t_obs)
         if valid.all():
-            if steady:
+            if steady and self._no_jump(fields):
                 self._update_all(batch, now_s)
                 return
             rows = np.arange(n)
         else:
             if steady:  # recompute without the steady-state condition
                 valid[0] = (fields[0] >= self._lo[0, 0]) & (fields[0] <= self._hi[0, 0])
+            speed, vz = fields[4], fields[6]  # beyond the quick bounds: the exact gates
+            with np.errstate(over="ignore", invalid="ignore"):
+                valid[4] = (speed >= 0) & (speed <= self._max_speed) & (np.hypot(speed, vz) <= self._vmax_of(fields))
+            valid[6] = np.abs(vz) <= self._max_climb
             ok = valid.all(axis=0)
             if not ok.all():
                 self._count_drops(fields, ok, valid[7])
@@ -113,6 +134,18 @@ class TrackTable:
             self._merge(batch, rows, now_s)  # all valid, ids strictly increasing: no duplicate to resolve
             return
         self._merge(batch, self._newest_per_id(ids, fields[0], rows), now_s)
+
+    def _vmax_of(self, f: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The speed gate of each report's class (column 7 of ``f``)."""
+        return self._vmax.take(self._columns(f[7]), mode="clip")
+
+    def _no_jump(self, f: NDArray[np.float64]) -> bool:
+        """Steady state (every live track, in table order): no report beyond where its speed reaches."""
+        d = f[1:4] - self.pos3
+        if float(np.abs(d).max()) <= self._quick_jump_m:  # a 10 Hz sensor's tracks move metres a report
+            return True
+        reach = self._vmax_of(f) * (f[0] - self.t_obs) + self._jump_slack_m
+        return bool(((d * d).sum(axis=0) <= reach * reach).all())
 
     def _columns(self, codes: NDArray[np.float64]) -> NDArray[np.int64]:
         """Vote columns of known class codes."""
@@ -126,9 +159,11 @@ class TrackTable:
             ("negative_speed", speed < 0),
             (
                 "implausible",
-                (speed > self._hi[4, 0]) | (np.abs(vz) > self._hi[6, 0]) | (np.abs(f[[1, 2, 3, 5]]) > _BIG).any(axis=0),
+                (speed > self._max_speed) | (np.abs(vz) > self._max_climb)
+                | (np.abs(f[[1, 2, 3, 5]]) > _BIG).any(axis=0),
             ),
             ("unknown_class", ~known_class),
+            ("class_speed", np.hypot(speed, vz) > self._vmax_of(f)),
             ("future", f[0] > self._hi[0, 0]),
             ("stale", f[0] < self._lo[0, 0]),
         )
@@ -187,6 +222,14 @@ class TrackTable:
         upd = found.copy()
         upd[found] = t[found] > self.t_obs[idx[found]]
         self.count("out_of_order", int((found & ~upd).sum()))
+        if upd.any():  # a known track's report beyond where its class's speed reaches: kept on its last state
+            at = idx[upd]
+            d = pos[:, upd] - self.pos3[:, at]
+            reach = self._vmax_of(f[:, upd]) * (t[upd] - self.t_obs[at]) + self._jump_slack_m
+            jumped = (d * d).sum(axis=0) > reach * reach
+            if jumped.any():
+                self.count("jump", int(jumped.sum()))
+                upd[np.flatnonzero(upd)[jumped]] = False
         at = idx[upd]
         self.t_obs[at] = t[upd]
         self.pos3[:, at] = pos[:, upd]

@@ -30,6 +30,8 @@ class Tracking:
     max_plausible_speed_m_s: float
     max_plausible_climb_m_s: float
     own_state_max_age_s: float
+    speed_gate_factor: float = 1.5  # a track faster than this times its class's fastest (dive, stoop) is dropped
+    jump_slack_m: float = 150.0  # a report may land this far beyond where the class's speed could have taken it
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,8 @@ def load_intruders(path: Path) -> Intruders:
         max_plausible_speed_m_s=tr.float("max_plausible_speed_m_s", min=0.0, exclusive_min=True),
         max_plausible_climb_m_s=tr.float("max_plausible_climb_m_s", min=0.0, exclusive_min=True),
         own_state_max_age_s=tr.float("own_state_max_age_s", min=0.0, exclusive_min=True),
+        speed_gate_factor=tr.float("speed_gate_factor", default=1.5, min=1.0),
+        jump_slack_m=tr.float("jump_slack_m", default=150.0, min=0.0),
     )
     tr.done()
     u = root.table("unpredictable")

@@ -15,6 +15,7 @@ from pymavlink import mavutil
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mavlink.route_mission import RouteItem, item_message
+from uamcas_mav.mavlink.signing import Verifier, timestamp_of
 
 M = mavutil.mavlink
 _log = logging.getLogger("uamcas.gcs")
@@ -103,6 +104,30 @@ def arm_and_start(conn: Any, timeout_s: float = 120.0) -> None:
         _log.warning("MISSION_START answered MAV_RESULT %d: arming and starting again", start)
         time.sleep(1.0)
     raise GcsError(f"no mission start within {timeout_s:.0f} s (last ARM result {arm}, MISSION_START {start})")
+
+
+def setup_signing(url: str, key: bytes, timeout_s: float = 20.0) -> None:
+    """Give the autopilot a signing key (SETUP_SIGNING, as MAVProxy's ``signing setup``) over a link it
+    trusts unsigned (ArduPilot: its channel 0, SERIAL0), and wait until what it sends is signed with
+    that key — SETUP_SIGNING has no acknowledgement."""
+    conn = connect(url)
+    check = Verifier(key)
+    try:
+        end = time.monotonic() + timeout_s
+        next_send = 0.0
+        while time.monotonic() < end:
+            if time.monotonic() >= next_send:
+                conn.mav.setup_signing_send(conn.target_system, conn.target_component, list(key),
+                                            timestamp_of(time.time()))  # fmt: skip
+                next_send = time.monotonic() + 2.0
+            msg = conn.recv_match(blocking=True, timeout=0.5)
+            if msg is not None and msg.get_srcComponent() == conn.target_component:
+                frame = bytes(msg.get_msgbuf())
+                if frame[0] == M.PROTOCOL_MARKER_V2 and frame[2] & M.MAVLINK_IFLAG_SIGNED and check.accept(frame):
+                    return
+    finally:
+        conn.close()
+    raise GcsError(f"{url}: the autopilot does not sign with the key within {timeout_s:.0f} s (SETUP_SIGNING)")
 
 
 def fly_mission(url: str, items: list[RouteItem], params: dict[str, float] | None = None) -> None:

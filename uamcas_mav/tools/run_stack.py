@@ -32,6 +32,7 @@ from typing import Any, Literal
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.route_mission import Convention, route_mission, stack_mission
+from uamcas_mav.mavlink.signing import load_key
 from uamcas_mav.scenario import load_scenario
 from uamcas_mav.tools import gcs
 from uamcas_mav.tools.emit import READY
@@ -59,21 +60,30 @@ def fly_on_stack(
     traffic: Traffic = "autopilot",
     until_passed: bool = False,
     pilot: list[str] | None = None,
+    signing_key: Path | None = None,
 ) -> dict[str, Any]:
     """``pilot``: a program on the GCS link in place of the built-in ground station (an encounter
     script, ``scenarios/encounters/``); ``{connect}`` in it becomes the link's MAVSDK URL. It starts
     the flight when ``gcs_start`` is set or there is no CAS; otherwise the daemon departs and the
     program only watches (a script's ``--watch``). When the flight ends at the encounter
     (``until_passed``) it gets SIGINT, to judge what it saw. Its exit code and last verdict line are
-    in the result (``pilot_rc``, ``pilot_verdict``)."""
+    in the result (``pilot_rc``, ``pilot_verdict``).
+
+    ``signing_key``: a signed flight (ArduPilot): the key set in the autopilot with SETUP_SIGNING on
+    its SERIAL0 before anything else, the daemon (``--require-signing``) and the emitter signing with it."""
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix=f"uamcas-run-{stack}-"))
     work.mkdir(parents=True, exist_ok=True)
     truth, events = work / "truth.jsonl", work / "daemon" / "events.jsonl"
     started = time.monotonic()
+    if signing_key is not None and stack == "px4":
+        raise UamcasError("px4: signing is not wired here (ArduPilot's SETUP_SIGNING is)")
+    signed = [] if signing_key is None else ["--signing-key", str(signing_key)]
     sp = start_stack(stack, islands, configuration, speedup=speedup, workdir=work)
     procs: list[subprocess.Popen] = []
     try:
+        if signing_key is not None:
+            gcs.setup_signing(sp.gcs_url, load_key(signing_key))
         if stack == "px4":  # PX4 takes its parameters over MAVLink; its onboard link is free until the daemon binds it
             conn = gcs.connect(sp.daemon_url)
             try:
@@ -88,12 +98,13 @@ def fly_on_stack(
                 port = free_udp_port()
                 direct, to = ["--traffic", f"udpin:127.0.0.1:{port}"], [*to, f"udpout:127.0.0.1:{port}"]
             args = ["daemon", "--master", sp.daemon_url, "--config", configuration, "--routes", _routes(scenario),
-                    "--log-dir", str(events.parent), *depart, *direct]  # fmt: skip
+                    "--log-dir", str(events.parent), *depart, *direct,
+                    *(signed and [*signed, "--require-signing"])]  # fmt: skip
             procs.append(_start(args, work / "daemon.log"))
             _wait_listening(work / "daemon.log", procs[-1])
         emit = ["emit", str(scenario_path), *(a for u in to for a in ("--to", u)), "--ownship", sp.traffic_in_url,
                 "--config", configuration, "--seed", str(seed), "--system", str(sp.system), "--truth", str(truth),
-                "--until-passed" if until_passed else "--until-landed"]  # fmt: skip
+                "--until-passed" if until_passed else "--until-landed", *signed]  # fmt: skip
         emitter = _start(emit, work / "emit.log")
         procs.append(emitter)
         _wait_text(work / "emit.log", READY, emitter)
