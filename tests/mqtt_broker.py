@@ -28,17 +28,18 @@ def free_tcp_port() -> int:
 
 
 class Broker:
-    def __init__(self, workdir: Path) -> None:
+    def __init__(self, workdir: Path, *, persistence: bool = True) -> None:
         self.port = free_tcp_port()
         self.conf = workdir / "mosquitto.conf"
         # Persistence every second, so that a subscriber's session (and what is queued for it)
         # outlives a SIGKILL: the daemon's outbox covers daemon -> broker, this covers broker -> us.
+        # Without it (mosquitto's default) a restarted broker has forgotten every session.
         store = workdir / "mosquitto-db"
         store.mkdir(exist_ok=True)
+        kept = f"persistence true\npersistence_location {store}/\nautosave_interval 1\n" if persistence else ""
         # Started as root, mosquitto would drop to its own user, which cannot write here: stay us.
         self.conf.write_text(
-            f"listener {self.port} 127.0.0.1\nallow_anonymous true\npersistence true\n"
-            f"persistence_location {store}/\nautosave_interval 1\nuser {getpass.getuser()}\n"
+            f"listener {self.port} 127.0.0.1\nallow_anonymous true\n{kept}user {getpass.getuser()}\n"
         )
         self.log = workdir / "mosquitto.log"
         self.proc: subprocess.Popen | None = None
@@ -72,8 +73,8 @@ class Broker:
 
 
 @contextlib.contextmanager
-def broker(workdir: Path) -> Iterator[Broker]:
-    b = Broker(workdir)
+def broker(workdir: Path, *, persistence: bool = True) -> Iterator[Broker]:
+    b = Broker(workdir, persistence=persistence)
     b.start()
     try:
         yield b

@@ -14,7 +14,7 @@ import contextlib
 import json
 import logging
 import time
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -23,7 +23,15 @@ import aiomqtt
 
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.mqtt.outbox import Outbox
-from uamcas_mav.mqtt.topics import QOS0_KINDS, SCHEMA_VERSION, topic
+from uamcas_mav.mqtt.topics import (
+    MAX_REPLAY,
+    QOS0_KINDS,
+    REPLAY_DONE,
+    REPLAY_REQUEST,
+    SCHEMA_VERSION,
+    replay_topic,
+    topic,
+)
 
 _log = logging.getLogger("uamcas.mqtt")
 RECONNECT_S = 1.0
@@ -48,6 +56,7 @@ class MqttPublisher:
         self.vehicle = vehicle
         self.outbox = Outbox(outbox_path)
         self._latest: dict[str, bytes] = {}
+        self._replays: deque[tuple[str, bytes, bool]] = deque()  # (topic, payload, retain) asked for again
         self._wake = asyncio.Event()
         self.connected = False
         self.stats: Counter[str] = Counter()
@@ -88,9 +97,12 @@ class MqttPublisher:
                     _log.info("MQTT connected to %s:%d", self.host, self.port)
                     online = self._payload("status", float("nan"), {"state": "online"}, None)
                     await client.publish(status, online, qos=1, retain=True, timeout=PUBACK_TIMEOUT_S)
+                    await client.subscribe(replay_topic(self.vehicle, REPLAY_REQUEST), qos=1)
+                    requests = asyncio.create_task(self._listen(client), name="mqtt-replay-requests")
                     try:
                         await self._drain(client)
                     finally:
+                        requests.cancel()
                         with contextlib.suppress(aiomqtt.MqttError, asyncio.TimeoutError):
                             if asyncio.current_task().cancelling():  # type: ignore[union-attr]
                                 offline = self._payload("status", float("nan"), {"state": "offline"}, None)
@@ -102,6 +114,34 @@ class MqttPublisher:
             self.connected = False
             await asyncio.sleep(RECONNECT_S)
 
+    async def _listen(self, client: aiomqtt.Client) -> None:
+        async for m in client.messages:
+            self.replay_request(bytes(m.payload))  # type: ignore[arg-type]
+
+    def replay_request(self, payload: bytes) -> None:
+        """A subscriber that saw a gap asks for ``{"from_seq": N, "to_seq": M}`` (M optional: up to the
+        newest; at most MAX_REPLAY events). The events still kept go out again on their own topics,
+        then ``replay/done`` says which were sent and which are no longer kept. A bad request is
+        counted and logged, never raised."""
+        try:
+            req = json.loads(payload)
+            first = int(req["from_seq"])
+            last = int(req.get("to_seq") or self.outbox.next_seq - 1)
+            if first < 1 or last < first:
+                raise ValueError(f"from_seq {first}, to_seq {last}")
+        except (ValueError, KeyError, TypeError, AttributeError) as exc:
+            self.stats["replay_bad_request"] += 1
+            _log.warning("MQTT replay request %r refused: %s", payload[:200], exc)
+            return
+        last = min(last, first + MAX_REPLAY - 1)
+        kept, gone = self.outbox.replay(first, last)
+        self._replays.extend((e.topic, e.payload, False) for e in kept)
+        done = {"from_seq": first, "to_seq": last, "sent": [e.seq for e in kept], "not_kept": gone}
+        self._replays.append((replay_topic(self.vehicle, REPLAY_DONE), json.dumps(done).encode(), False))
+        self.stats["replay_requests"] += 1
+        self.stats["replayed_events"] += len(kept)
+        self._wake.set()
+
     async def _drain(self, client: aiomqtt.Client) -> None:
         while True:
             e = self.outbox.peek()
@@ -109,6 +149,11 @@ class MqttPublisher:
                 await client.publish(e.topic, e.payload, qos=1, retain=e.retain, timeout=PUBACK_TIMEOUT_S)
                 self.outbox.delivered(e.seq)
                 self.stats["published"] += 1
+                continue
+            if self._replays:
+                t, payload, retain = self._replays[0]
+                await client.publish(t, payload, qos=1, retain=retain, timeout=PUBACK_TIMEOUT_S)
+                self._replays.popleft()
                 continue
             if self._latest:
                 t, payload = self._latest.popitem()

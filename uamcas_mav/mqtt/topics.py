@@ -35,6 +35,15 @@ QOS0_KINDS = frozenset({"state", "tracks"})
 KINDS = QOS1_KINDS | QOS0_KINDS
 
 
+REPLAY_REQUEST = "replay/request"  # a subscriber asks: {"from_seq": N, "to_seq": M} (at most MAX_REPLAY events)
+REPLAY_DONE = "replay/done"  # the daemon answers, after the events themselves on their own topics
+MAX_REPLAY = 1000
+
+
+def replay_topic(vehicle: str, which: str) -> str:
+    return f"{ROOT}/{vehicle}/{which}"
+
+
 def topic(vehicle: str, kind: str) -> str:
     if kind not in KINDS:
         raise ValueError(f"unknown MQTT event kind {kind!r} (one of {sorted(KINDS)})")
