@@ -94,6 +94,8 @@ class Daemon:
         log_dir: Path | None = None,
         lockstep: bool = False,
         mqtt_url: str | None = None,
+        mqtt_ca: Path | None = None,
+        mqtt_password: str | None = None,
         vehicle_id: str = "sys1",
         traffic: Endpoint | None = None,
         status_file: Path | None = None,
@@ -135,7 +137,8 @@ class Daemon:
             log_dir.mkdir(parents=True, exist_ok=True)
             self._events_out = (log_dir / "events.jsonl").open("w", buffering=1)
         self.mqtt = (
-            MqttPublisher(mqtt_url, vehicle_id, log_dir / "mqtt-outbox.jsonl" if log_dir else None)
+            MqttPublisher(mqtt_url, vehicle_id, log_dir / "mqtt-outbox.jsonl" if log_dir else None, ca_file=mqtt_ca,
+                          password=mqtt_password)
             if mqtt_url
             else None
         )

@@ -19,7 +19,7 @@ from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink import signing
 from uamcas_mav.mavlink.endpoint import parse_endpoint
-from uamcas_mav.mqtt.publisher import parse_mqtt_url
+from uamcas_mav.mqtt.publisher import parse_mqtt_url, tls_context
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,7 +38,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "udpin:0.0.0.0:14560); de-duplicated with the autopilot's forwarded traffic by ICAO address",
     )
     p.add_argument("--config", choices=CONFIGURATION_NAMES, required=True)
-    p.add_argument("--mqtt", default=None, metavar="URL", help="publish events to this broker, mqtt://HOST:PORT")
+    p.add_argument("--mqtt", default=None, metavar="URL",
+                   help="publish events to this broker: mqtt://[USER[:PASSWORD]@]HOST[:PORT], mqtts://... for TLS")
+    p.add_argument("--mqtt-ca", type=Path, default=None, metavar="FILE",
+                   help="mqtts: the CA certificate(s) to trust for the broker (default: the system's)")
+    p.add_argument("--mqtt-password-file", type=Path, default=None, metavar="FILE",
+                   help="the broker password, from a file (not on the command line, where ps shows it)")  # fmt: skip
     p.add_argument("--vehicle-id", default="sys1", help="this vehicle's name in the MQTT topic tree")
     p.add_argument(
         "--log-dir",
@@ -98,8 +103,20 @@ def run(args: argparse.Namespace) -> int:
         raise UamcasError(f"--routes: no route {', '.join(unknown)} (known: {', '.join(islands.geography.routes)})")
     if args.depart_at is not None and not (math.isfinite(args.depart_at) and args.depart_at >= 0):
         raise UamcasError(f"--depart-at {args.depart_at:g}: a departure time is seconds >= 0 of the autopilot's clock")
+    mqtt_password = None
     if args.mqtt:
-        parse_mqtt_url(args.mqtt)  # a bad URL is an error now, not a reconnect loop later
+        broker = parse_mqtt_url(args.mqtt)  # a bad URL is an error now, not a reconnect loop later
+        if args.mqtt_ca is not None and not broker.tls:
+            raise UamcasError("--mqtt-ca needs an mqtts:// broker URL")
+        if args.mqtt_ca is not None:
+            tls_context(args.mqtt_ca)  # an unreadable CA file too
+        if args.mqtt_password_file is not None:
+            try:
+                mqtt_password = args.mqtt_password_file.read_text().strip()
+            except OSError as exc:
+                raise UamcasError(f"--mqtt-password-file {args.mqtt_password_file}: {exc.strerror}") from None
+    elif args.mqtt_ca is not None or args.mqtt_password_file is not None:
+        raise UamcasError("--mqtt-ca and --mqtt-password-file need --mqtt URL")
     daemon = Daemon(
         islands,
         args.config,
@@ -109,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
         log_dir=args.log_dir,
         lockstep=args.lockstep,
         mqtt_url=args.mqtt,
+        mqtt_ca=args.mqtt_ca,
+        mqtt_password=mqtt_password,
         vehicle_id=args.vehicle_id,
         traffic=parse_endpoint(args.traffic) if args.traffic else None,
         status_file=args.status_file,

@@ -13,11 +13,13 @@ import asyncio
 import contextlib
 import json
 import logging
+import ssl
 import time
 from collections import Counter, deque
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-from urllib.parse import urlparse
+from urllib.parse import unquote, urlparse
 
 import aiomqtt
 
@@ -43,16 +45,46 @@ class MqttUrlError(UamcasError, ValueError):
     pass
 
 
-def parse_mqtt_url(url: str) -> tuple[str, int]:
+@dataclass(frozen=True)
+class Broker:
+    """Where the events go: ``mqtt://[USER[:PASSWORD]@]HOST[:PORT]`` (1883), ``mqtts://...`` (TLS, 8883)."""
+
+    host: str
+    port: int
+    tls: bool = False
+    username: str | None = None
+    password: str | None = field(default=None, repr=False)
+
+
+def parse_mqtt_url(url: str) -> Broker:
     u = urlparse(url)
-    if u.scheme not in ("mqtt", "tcp") or not u.hostname:
-        raise MqttUrlError(f"{url!r}: expected mqtt://HOST[:PORT]")
-    return u.hostname, u.port or 1883
+    if u.scheme not in ("mqtt", "tcp", "mqtts") or not u.hostname:
+        raise MqttUrlError(f"{url!r}: expected mqtt://[USER[:PASSWORD]@]HOST[:PORT] or mqtts://...")
+    tls = u.scheme == "mqtts"
+    try:
+        port = u.port or (8883 if tls else 1883)
+    except ValueError as exc:
+        raise MqttUrlError(f"{url!r}: {exc}") from None
+    return Broker(u.hostname, port, tls, unquote(u.username) if u.username else None,
+                  unquote(u.password) if u.password else None)  # fmt: skip
+
+
+def tls_context(ca_file: Path | None) -> ssl.SSLContext:
+    """The broker's certificate checked against ``ca_file`` (or the system's CAs), its name too."""
+    try:
+        return ssl.create_default_context(cafile=str(ca_file) if ca_file else None)
+    except (OSError, ssl.SSLError) as exc:
+        raise MqttUrlError(f"--mqtt-ca {ca_file}: {exc}") from None
 
 
 class MqttPublisher:
-    def __init__(self, url: str, vehicle: str, outbox_path: Path | None) -> None:
-        self.host, self.port = parse_mqtt_url(url)
+    def __init__(self, url: str, vehicle: str, outbox_path: Path | None, *, ca_file: Path | None = None,
+                 password: str | None = None) -> None:  # fmt: skip
+        self.broker = b = parse_mqtt_url(url)
+        self.host, self.port = b.host, b.port
+        self._password = password if password is not None else b.password
+        self._tls = tls_context(ca_file) if b.tls else None
+        self.last_error: str | None = None
         self.vehicle = vehicle
         self.outbox = Outbox(outbox_path)
         self._latest: dict[str, bytes] = {}
@@ -90,11 +122,13 @@ class MqttPublisher:
         while True:
             try:
                 async with aiomqtt.Client(
-                    self.host, self.port, identifier=f"uamcas-{self.vehicle}", will=will, keepalive=KEEPALIVE_S
-                ) as client:
+                    self.host, self.port, identifier=f"uamcas-{self.vehicle}", will=will, keepalive=KEEPALIVE_S,
+                    username=self.broker.username, password=self._password, tls_context=self._tls,
+                ) as client:  # fmt: skip
                     self.connected = True
+                    self.last_error = None
                     self.stats["connects"] += 1
-                    _log.info("MQTT connected to %s:%d", self.host, self.port)
+                    _log.info("MQTT connected to %s:%d%s", self.host, self.port, " (TLS)" if self._tls else "")
                     online = self._payload("status", float("nan"), {"state": "online"}, None)
                     await client.publish(status, online, qos=1, retain=True, timeout=PUBACK_TIMEOUT_S)
                     await client.subscribe(replay_topic(self.vehicle, REPLAY_REQUEST), qos=1)
@@ -107,12 +141,30 @@ class MqttPublisher:
                             if asyncio.current_task().cancelling():  # type: ignore[union-attr]
                                 offline = self._payload("status", float("nan"), {"state": "offline"}, None)
                                 await client.publish(status, offline, qos=1, retain=True, timeout=1.0)
-            except aiomqtt.MqttError as exc:
+            except (aiomqtt.MqttError, ssl.SSLError, OSError) as exc:
                 if self.connected:
                     _log.warning("MQTT broker lost (%s); %d events kept", exc, len(self.outbox.pending))
+                else:
+                    self._refused(exc)
                 self.stats["connect_failures" if not self.connected else "disconnects"] += 1
             self.connected = False
             await asyncio.sleep(RECONNECT_S)
+
+    def _refused(self, exc: BaseException) -> None:
+        """One clear line per distinct reason (not one a second): a wrong password, a certificate not
+        trusted, nobody listening. The events wait in the outbox meanwhile."""
+        text = str(exc)
+        low = text.lower()
+        if "not authori" in low or "bad user name or password" in low or "code:4]" in low or "code:5]" in low:
+            why = f"refused the credentials of {self.broker.username or '(no user)'}: {text}"
+        elif isinstance(exc, ssl.SSLError) or "certificate" in low or "ssl" in low:
+            why = f"TLS failed, the broker's certificate is not trusted (--mqtt-ca): {text}"
+        else:
+            why = f"not reachable: {text}"
+        if why != self.last_error:
+            self.last_error = why
+            _log.error("MQTT %s:%d %s; %d events kept until it can deliver", self.host, self.port, why,
+                       len(self.outbox.pending))  # fmt: skip
 
     async def _listen(self, client: aiomqtt.Client) -> None:
         async for m in client.messages:
@@ -126,8 +178,9 @@ class MqttPublisher:
         try:
             req = json.loads(payload)
             first = int(req["from_seq"])
-            last = int(req.get("to_seq") or self.outbox.next_seq - 1)
-            if first < 1 or last < first:
+            asked = req.get("to_seq")
+            last = int(asked) if asked is not None else max(first - 1, self.outbox.next_seq - 1)
+            if first < 1 or (asked is not None and last < first):
                 raise ValueError(f"from_seq {first}, to_seq {last}")
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             self.stats["replay_bad_request"] += 1

@@ -27,7 +27,7 @@ from uamcas_mav.daemon.stacks import handler_for
 from uamcas_mav.daemon.streams import OWN_STATE, WANTED
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import load_islands
-from uamcas_mav.mqtt.publisher import parse_mqtt_url
+from uamcas_mav.mqtt.publisher import parse_mqtt_url, tls_context
 from uamcas_mav.tools import gcs
 
 M = mavutil.mavlink
@@ -169,10 +169,12 @@ def _merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
 
 
 def probe_broker(url: str, problems: list[str]) -> dict[str, Any]:
-    host, port = parse_mqtt_url(url)
+    b = parse_mqtt_url(url)
+    host, port = b.host, b.port
 
     async def connect() -> None:
-        async with aiomqtt.Client(host, port, timeout=5.0, identifier="uamcas-doctor"):
+        async with aiomqtt.Client(host, port, timeout=5.0, identifier="uamcas-doctor", username=b.username,
+                                  password=b.password, tls_context=tls_context(None) if b.tls else None):  # fmt: skip
             pass
 
     try:
