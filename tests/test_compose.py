@@ -119,10 +119,10 @@ def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) ->
 
 
 @pytest.mark.realstack(wall_s=120)
-def test_the_ardupilot_profile_runs_as_processes_and_avoids(tmp_path) -> None:
+def test_the_ardupilot_profile_runs_as_processes_and_flies(tmp_path) -> None:
     """Profile `ardupilot`: the ArduCopter binary (the volume from UAMCAS_ARDUPILOT_DIR) with the repo's
     parameter file, its daemon departing by itself and the intruders' emitter, as compose starts them;
-    the binary's health check, then the daemon's, then the head-on drone avoided."""
+    the binary's health check, then the daemon's, the take-off and the emitter following it."""
     require_stack("ardupilot")
     s = resolved({"UAMCAS_SPEEDUP": "20"}, "ardupilot")["services"]
     logs = tmp_path / "logs"
@@ -155,10 +155,12 @@ def test_the_ardupilot_profile_runs_as_processes_and_avoids(tmp_path) -> None:
         start("emit-ardupilot", ROOT)
         wait_for(lambda: healthy("cas-ardupilot"), 30, "the daemon's health check")
         log = tmp_path / "cas-ardupilot.log"
-        wait_for(lambda: "DescendAndHover to 218.8 m above V1" in log.read_text(), 150, "the avoidance")
+        # the flight up and the drone coming (the avoidance itself, same daemon and emitter against the
+        # same ArduCopter: tests/test_real_stacks.py)
+        wait_for(lambda: "took off on the cleared route" in log.read_text(), 90, "the daemon's departure")
+        wait_for(lambda: "emitter following" in (tmp_path / "emit-ardupilot.log").read_text(), 30, "the emitter")
         text = log.read_text()
         assert "autopilot: ArduCopter" in text and "DepartOnRoute route1" in text, text[-2000:]
-        assert re.search(r"DescendAndHover to 218\.8 m above V1 \(666\.8 m AMSL\) accepted", text), text[-2000:]
         assert all(p.poll() is None for p in procs), [p.args[:2] for p in procs if p.poll() is not None]
     finally:
         for p in reversed(procs):

@@ -21,6 +21,7 @@ from uamcas_mav.tools.run_stack import fly_on_stack
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p for p in (ROOT / "scenarios/encounters").glob("*.py") if not p.name.startswith("_"))
 pytestmark = pytest.mark.encounter
+SITL_SPEEDUP = 40  # the built-in SITL's clock for the scripts (MAVSDK keeps up: it records by subscription)
 
 
 def scenario_of(script: Path) -> Path:
@@ -35,7 +36,7 @@ def fly_on_sitl(script: Path, tmp_path: Path, *, cas: bool, timeout_s: float = 2
     api, daemon = free_udp_port(), free_udp_port()
     sitl = ["sitl", "--scenario", str(scenario_of(script)), "--config", "multicopter", "--api",
             f"udpout:127.0.0.1:{api}", "--cas", f"udpout:127.0.0.1:{daemon}", "--no-link", "gcs",
-            "--speedup", "20", "--duration", "4000"]  # fmt: skip
+            "--speedup", str(SITL_SPEEDUP), "--duration", "4000"]  # fmt: skip
     cmd = [sys.executable, str(script), "--connect", f"udpin://127.0.0.1:{api}", "--timeout", str(timeout_s)]
     with contextlib.ExitStack() as stack:
         if cas:
@@ -52,8 +53,8 @@ def test_encounter_script_passes_on_the_builtin_sitl(script, tmp_path) -> None:
 
 
 def test_without_the_daemon_the_headon_script_fails(tmp_path) -> None:
-    # 45 s at 20x: past the CPA (718 s of sim time), short of the landing
-    r = fly_on_sitl(ROOT / "scenarios/encounters/headon_drone.py", tmp_path, cas=False, timeout_s=45.0)
+    # 25 s at 40x: past the CPA (718 s of sim time), short of the landing
+    r = fly_on_sitl(ROOT / "scenarios/encounters/headon_drone.py", tmp_path, cas=False, timeout_s=25.0)
     verdict = r.stdout.strip().splitlines()[-1]
     assert r.returncode == 1 and verdict.startswith("FAIL head-on drone:"), verdict
     assert "NOT DescendAndHover NOT announced" in verdict and "inside warning" in verdict, verdict

@@ -66,7 +66,9 @@ def client(port: int, creds: Path, user: str, password: str | None = None, **kw)
     return aiomqtt.Client("localhost", port, username=user, password=password or USERS[user], tls_context=ctx, **kw)
 
 
-async def collect(port: int, creds: Path, topic: str, seconds: float, ready: asyncio.Event) -> list[tuple[str, dict]]:
+async def collect(port: int, creds: Path, topic: str, seconds: float, ready: asyncio.Event,
+                  until=lambda got: False) -> list[tuple[str, dict]]:  # fmt: skip
+    """What ``ops`` receives on ``topic`` for ``seconds``, or until ``until(got)``."""
     got: list[tuple[str, dict]] = []
     async with client(port, creds, "ops") as c:
         await c.subscribe(topic, qos=1)
@@ -75,6 +77,8 @@ async def collect(port: int, creds: Path, topic: str, seconds: float, ready: asy
             async with asyncio.timeout(seconds):
                 async for m in c.messages:
                     got.append((str(m.topic), json.loads(bytes(m.payload))))  # type: ignore[arg-type]
+                    if until(got):
+                        break
     return got
 
 
@@ -89,7 +93,8 @@ def test_tls_and_a_password_get_the_daemons_events_through(secure_broker, tmp_pa
 
     async def ops() -> list[tuple[str, dict]]:
         ready = asyncio.Event()
-        task = asyncio.create_task(collect(port, creds, "uamcas/v1/#", 12.0, ready))
+        answered = lambda got: any(t.endswith("/replay/done") for t, _ in got)  # noqa: E731
+        task = asyncio.create_task(collect(port, creds, "uamcas/v1/#", 15.0, ready, answered))
         await ready.wait()
         await asyncio.to_thread(wait_for, lambda: log_has(log, "MQTT connected"), 20, "the daemon on the broker")
         async with client(port, creds, "ops", identifier="ops-asks") as c:
@@ -109,11 +114,13 @@ def test_the_acl_keeps_a_vehicle_under_its_own_prefix(secure_broker) -> None:
 
     async def run() -> list[str]:
         ready = asyncio.Event()
-        task = asyncio.create_task(collect(port, creds, "uamcas/v1/#", 4.0, ready))
+        ended = lambda got: any(t == "uamcas/v1/sys1/done" for t, _ in got)  # noqa: E731
+        task = asyncio.create_task(collect(port, creds, "uamcas/v1/#", 5.0, ready, ended))
         await ready.wait()
         async with client(port, creds, "sys1", identifier="sys1-test") as c:
             await c.publish("uamcas/v1/sys2/alert", b'{"seq": 1, "vehicle": "sys2"}', qos=1)  # not its prefix
             await c.publish("uamcas/v1/sys1/alert", b'{"seq": 1, "vehicle": "sys1"}', qos=1)
+            await c.publish("uamcas/v1/sys1/done", b"{}", qos=1)  # after both, in order: the end
         return [t for t, _ in await task]
 
     topics = asyncio.run(run())
@@ -141,7 +148,8 @@ def test_a_refused_connection_is_one_clear_line_and_the_outbox_keeps_every_event
         # fixed: the right password / the broker's own CA; everything kept goes out, in order
         pub._password, pub._tls = USERS["sys1"], ssl.create_default_context(cafile=str(creds / "ca.crt"))
         ready = asyncio.Event()
-        seen = asyncio.create_task(collect(port, creds, "uamcas/v1/sys1/alert", 6.0, ready))
+        seen = asyncio.create_task(collect(port, creds, "uamcas/v1/sys1/alert", 10.0, ready,
+                                           lambda got: len(got) >= 5))
         await ready.wait()
         await asyncio.to_thread(wait_for, lambda: not pub.outbox.pending, 10, "the outbox delivered")
         got = await seen
