@@ -7,6 +7,7 @@ on the host, every health check turns green. Everything started is stopped by PI
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import signal
@@ -54,15 +55,24 @@ def test_the_stack_comes_up_in_containers_and_avoids(tmp_path) -> None:
     try:
         wait_for(lambda: subprocess.run(["docker", "info"], env=env, capture_output=True).returncode == 0, 60,
                  "dockerd up")  # fmt: skip
-        # the base image from Debian packages: python3 for the project, mosquitto for the broker's service
-        rootfs = tmp_path / "rootfs"
-        run(["debootstrap", "--variant=minbase", "--include=python3,python3-venv,mosquitto,mosquitto-clients",
-             "bookworm", str(rootfs), "http://deb.debian.org/debian"], env, 900)  # fmt: skip
-        (rootfs / "mosquitto" / "data").mkdir(parents=True)
-        run(["chroot", str(rootfs), "chown", "mosquitto:mosquitto", "/mosquitto/data"], env, 30)
-        tar = subprocess.Popen(["tar", "-C", str(rootfs), "-c", "."], stdout=subprocess.PIPE)
-        run(["docker", "import", "-", f"{project}-base:bookworm"], env, 300, stdin=tar.stdout)
-        assert tar.wait() == 0
+        # the base image from Debian packages: python3 for the project, mosquitto for the broker's service;
+        # the debootstrapped tree is kept as a tarball in the user's cache (keyed by what it holds), so a
+        # second run on the same machine imports it instead of fetching the packages again
+        packages = "python3,python3-venv,mosquitto,mosquitto-clients"
+        cached = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "uamcas-mav" / (
+            "bookworm-minbase-" + hashlib.sha256(packages.encode()).hexdigest()[:12] + ".tar")
+        if not cached.exists():
+            rootfs = tmp_path / "rootfs"
+            run(["debootstrap", "--variant=minbase", f"--include={packages}", "bookworm", str(rootfs),
+                 "http://deb.debian.org/debian"], env, 900)  # fmt: skip
+            (rootfs / "mosquitto" / "data").mkdir(parents=True)
+            run(["chroot", str(rootfs), "chown", "mosquitto:mosquitto", "/mosquitto/data"], env, 30)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            part = cached.with_suffix(".part")
+            run(["tar", "-C", str(rootfs), "-cf", str(part), "."], env, 300)
+            part.replace(cached)
+        with cached.open("rb") as tar:
+            run(["docker", "import", "-", f"{project}-base:bookworm"], env, 300, stdin=tar)
         shutil.rmtree(build := ROOT / "build" / "wheels", ignore_errors=True)
         run([sys.executable, "-m", "pip", "wheel", "--quiet", "--wheel-dir", str(build), "."], env, 600)
         mqtt, cas, gcs = free_tcp_port(), free_udp_port(), free_udp_port()
