@@ -11,7 +11,12 @@ import pytest
 from uamcas_mav.tools.stacks import Stack, StackNotFound, stack_dir
 
 #: ArduPilot's and PX4's own clocks, N x real time (there is no lockstep with outside programs)
-SPEEDUP = {"ardupilot": 20.0, "quadplane": 20.0, "px4": 8.0}  # PX4: see docs/stacks.md
+SPEEDUP = {"ardupilot": 20.0, "quadplane": 20.0, "px4": 5.0}  # PX4: see docs/stacks.md
+
+
+#: PX4 without the daemon (no OFFBOARD setpoints to keep up, no daemon to starve): 8x passed in CI, where a
+#: flight with the daemon at 8x fell out of OFFBOARD into POSCTL (docs/stacks.md)
+PX4_NO_CAS_SPEEDUP = 8.0
 
 
 def require_stack(stack: Stack) -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.daemon_harness import daemon_args, free_udp_port, process
-from tests.real_stacks import SPEEDUP, require_stack
+from tests.real_stacks import PX4_NO_CAS_SPEEDUP, SPEEDUP, require_stack
 from tests.test_real_stacks import SCENARIO_5, SCENARIO_7, actions, assert_avoided
 from uamcas_mav.tools.run_stack import fly_on_stack
 
@@ -104,7 +104,7 @@ def test_headon_script_flies_px4_without_cas_and_fails(islands, tmp_path) -> Non
     baseline at once: the drone hits, and the script, stopped once the encounter is over, says FAIL."""
     require_stack("px4")
     r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", cas=False, until_passed=True, pilot=pilot(HEADON),
-                     speedup=SPEEDUP["px4"], workdir=tmp_path)  # fmt: skip
+                     speedup=PX4_NO_CAS_SPEEDUP, workdir=tmp_path)  # fmt: skip
     assert r["events"] == [] and r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
     assert r["pilot_rc"] == 1 and r["pilot_verdict"].startswith("FAIL head-on drone:"), r["pilot_verdict"]
     assert "NOT DescendAndHover NOT announced" in r["pilot_verdict"] and "inside warning" in r["pilot_verdict"]

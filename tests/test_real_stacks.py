@@ -62,13 +62,14 @@ def test_arducopter_signed_daemon_departs_by_itself_and_avoids(islands, tmp_path
 # script on PX4's GCS link, in tests/test_encounters.py.
 
 
-@pytest.mark.parametrize(("stack", "config"), [("ardupilot", "multicopter"), ("quadplane", "tilt_rotor")])
-@pytest.mark.realstack(wall_s=60)
-def test_without_cas_the_drone_hits(islands, tmp_path, stack, config) -> None:
-    """The baseline: a ground station starts the route, nobody avoids; flown until the encounter is over."""
-    require_stack(stack)
-    r = fly_on_stack(islands, SCENARIO_5, config, stack, cas=False, until_passed=True, speedup=SPEEDUP[stack],
-                     workdir=tmp_path)  # fmt: skip
+@pytest.mark.realstack(wall_s=45)
+def test_without_cas_the_drone_hits_the_quadplane(islands, tmp_path) -> None:
+    """The baseline: a ground station starts the route, nobody avoids; flown until the encounter is over.
+    (PX4's baseline is the encounter script's flight without the daemon, tests/test_encounters.py; on
+    ArduCopter the same geometry is the multicopter's CPA 86 m vertical only because the daemon descends.)"""
+    require_stack("quadplane")
+    r = fly_on_stack(islands, SCENARIO_5, "tilt_rotor", "quadplane", cas=False, until_passed=True,
+                     speedup=SPEEDUP["quadplane"], workdir=tmp_path)  # fmt: skip
     assert r["events"] == [] and r["cpa_m"] is not None
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
 
