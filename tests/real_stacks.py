@@ -14,11 +14,6 @@ from uamcas_mav.tools.stacks import Stack, StackNotFound, stack_dir
 SPEEDUP = {"ardupilot": 20.0, "quadplane": 20.0, "px4": 5.0}  # PX4: see docs/stacks.md
 
 
-#: PX4 without the daemon (no OFFBOARD setpoints to keep up, no daemon to starve): 8x passed in CI, where a
-#: flight with the daemon at 8x fell out of OFFBOARD into POSCTL (docs/stacks.md)
-PX4_NO_CAS_SPEEDUP = 8.0
-
-
 def require_stack(stack: Stack) -> None:
     try:
         stack_dir(stack)

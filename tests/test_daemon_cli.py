@@ -26,6 +26,7 @@ BAD = [
     (["--signing-key", "/nonexistent.key"], "/nonexistent.key: No such file or directory"),
     (["--signing-key", "/dev/null"], "/dev/null: empty; put 64 hex digits or a passphrase in it"),
     (["--require-signing"], "--require-signing needs --signing-key FILE"),
+    (["--sensor-range", "nan"], "--sensor-range nan: a range is metres > 0"),
 ]
 
 
@@ -62,3 +63,15 @@ def test_a_signal_mid_flight_stops_the_daemon_cleanly(sig, tmp_path) -> None:
     assert tlog.mav.total_receive_errors == 0
     assert (1, "GLOBAL_POSITION_INT") in seen, seen  # received
     assert {t for c, t in seen if c == 196} >= {"COMMAND_LONG"}, seen  # and sent (its stream requests)
+
+
+def test_a_sub_command_imports_only_what_it_runs() -> None:
+    """Every daemon, SITL and emitter the tools start pays its imports: not matplotlib's for a daemon."""
+    probe = ("import sys\nfrom uamcas_mav.cli import main\ntry:\n    main(['daemon', '--help'])\nexcept SystemExit:\n"
+             "    pass\nheavy = ('matplotlib', 'sim_vehicles', 'uamcas_mav.campaign')\n"
+             "print(sorted(m for m in heavy if m in sys.modules))")  # fmt: skip
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    assert "--master" in r.stdout and r.stdout.strip().splitlines()[-1] == "[]", r.stdout[-500:]
+    everything = subprocess.run([sys.executable, "-m", "uamcas_mav", "--help"], capture_output=True, text=True,
+                                timeout=60, check=True).stdout  # fmt: skip
+    assert all(c in everything for c in ("daemon", "sitl", "emit", "campaign", "plot", "doctor"))

@@ -35,14 +35,16 @@ from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 
 SPEEDUP = 20.0  # 40x flaked once beside the real-stack flights (a resume after a restart flown late)
-CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, lands at V2
+CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, ResumeRoute at 431 s, lands at 820 s
+#: the flights end here, past the encounter's resume (the landing at V2 is asserted elsewhere): CI time
+PAST_RESUME = ("--duration", "520")
 
 
 def executed(log_dir) -> list[str]:
     return [e["action"] for e in events(log_dir) if e.get("status") == "executed" and e["phase"] != "ground"]
 
 
-def fly(tmp_path, *, sitl_extra=(), daemon_extra=("--depart-at", "0"), during=None, until_landed=True):
+def fly(tmp_path, *, sitl_extra=PAST_RESUME, daemon_extra=("--depart-at", "0"), during=None):
     """One free-running flight; ``during(proxy, sitl, logs)`` runs while it flies."""
     dport = free_udp_port()
     proxy = UdpProxy(dport)
@@ -50,8 +52,7 @@ def fly(tmp_path, *, sitl_extra=(), daemon_extra=("--depart-at", "0"), during=No
     try:
         with process(daemon_args(dport, CONFIG, logs, *daemon_extra), tmp_path / "daemon.log") as daemon:
             wait_for(lambda: log_has(tmp_path / "daemon.log", "listening on"), 30, "the daemon's socket")
-            extra = ("--until-landed",) if until_landed else ()
-            with process(sitl_args(proxy.port, CONFIG, SPEEDUP, *extra, *sitl_extra), tmp_path / "sitl.log") as sitl:
+            with process(sitl_args(proxy.port, CONFIG, SPEEDUP, *sitl_extra), tmp_path / "sitl.log") as sitl:
                 if during is not None:
                     during(proxy, sitl, logs)
                 sitl.wait(timeout=120)
@@ -192,7 +193,7 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
 
 
 def test_guided_refused_is_retried_then_escalated(tmp_path) -> None:
-    proxy, logs = fly(tmp_path, sitl_extra=("--deny-mode", "GUIDED"))
+    proxy, logs = fly(tmp_path, sitl_extra=("--deny-mode", "GUIDED", *PAST_RESUME))
     ev = events(logs)
     failed = [e for e in ev if e.get("status") == "failed"]
     assert failed and failed[0]["action"].startswith("TurnTo")
@@ -215,9 +216,9 @@ def test_pilot_mode_change_stops_commanding(tmp_path) -> None:
         proxy.sitl_side.sendto(gcs.encode(loiter), proxy.sitl_addr)
         wait_for(lambda: log_has(tmp_path / "daemon.log", "UAM-CAS stops commanding"), 20, "the hand-over")
 
-    # the SITL's run ends at 700 s of sim time (the hand-over is at about 400 s): 35 s of wall time at 20x
-    proxy, logs = fly(tmp_path, during=take_over, until_landed=False, daemon_extra=("--depart-at", "0"),
-                      sitl_extra=("--duration", "700"))  # fmt: skip
+    # the hand-over is at about 400 s of sim time; the run goes on to 520 s, where a daemon still
+    # commanding would have resumed the route
+    proxy, logs = fly(tmp_path, during=take_over)
     ev = events(logs)
     hand = next(e for e in ev if e["action"] == "pilot has control")
     assert "QLOITER" in hand["detail"]
@@ -232,7 +233,7 @@ def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
     proxy = UdpProxy(dport)
     first, second = tmp_path / "first", tmp_path / "second"
     try:
-        with process(sitl_args(proxy.port, CONFIG, SPEEDUP, "--until-landed"), tmp_path / "sitl.log") as sitl:
+        with process(sitl_args(proxy.port, CONFIG, SPEEDUP, *PAST_RESUME), tmp_path / "sitl.log") as sitl:
             with process(daemon_args(dport, CONFIG, first, "--depart-at", "0"), tmp_path / "first.log") as a:
                 wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
                 time.sleep(4.0)  # about 80 s into the flight

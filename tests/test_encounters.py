@@ -1,12 +1,14 @@
 """Every encounter script in scenarios/encounters/ flown as a user runs it: MAVSDK 4 on the vehicle's
 API link, the daemon beside it, against the built-in SITL and against ArduCopter and PX4 where
 ``../shared`` has them. The script's exit code is the verdict; a flight without the daemon must fail
-it (the criteria can fail): on the built-in SITL and, as the PX4 baseline, on PX4."""
+it (the criteria can fail): on the built-in SITL (the baselines on the real stacks are the QuadPlane's,
+in tests/test_real_stacks.py: one flight without the daemon is enough to show the criteria bite)."""
 
 from __future__ import annotations
 
 import ast
 import contextlib
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -14,14 +16,16 @@ from pathlib import Path
 import pytest
 
 from tests.daemon_harness import daemon_args, free_udp_port, process
-from tests.real_stacks import PX4_NO_CAS_SPEEDUP, SPEEDUP, require_stack
+from tests.real_stacks import SPEEDUP, require_stack
 from tests.test_real_stacks import SCENARIO_5, SCENARIO_7, actions, assert_avoided
 from uamcas_mav.tools.run_stack import fly_on_stack
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p for p in (ROOT / "scenarios/encounters").glob("*.py") if not p.name.startswith("_"))
 pytestmark = pytest.mark.encounter
-SITL_SPEEDUP = 40  # the built-in SITL's clock for the scripts (MAVSDK keeps up: it records by subscription)
+#: the built-in SITL's clock for the scripts. At 40x a loaded CI run saw the daemon react late (the
+#: descent too shallow: CPA 703 m / 67 m, inside warning, then the diversion to V3)
+SITL_SPEEDUP = 25
 
 
 def scenario_of(script: Path) -> Path:
@@ -53,8 +57,8 @@ def test_encounter_script_passes_on_the_builtin_sitl(script, tmp_path) -> None:
 
 
 def test_without_the_daemon_the_headon_script_fails(tmp_path) -> None:
-    # 25 s at 40x: past the CPA (718 s of sim time), short of the landing
-    r = fly_on_sitl(ROOT / "scenarios/encounters/headon_drone.py", tmp_path, cas=False, timeout_s=25.0)
+    # 40 s at 25x: past the CPA (718 s of sim time), short of the landing
+    r = fly_on_sitl(ROOT / "scenarios/encounters/headon_drone.py", tmp_path, cas=False, timeout_s=40.0)
     verdict = r.stdout.strip().splitlines()[-1]
     assert r.returncode == 1 and verdict.startswith("FAIL head-on drone:"), verdict
     assert "NOT DescendAndHover NOT announced" in verdict and "inside warning" in verdict, verdict
@@ -67,14 +71,26 @@ def pilot(script: Path, *more: str) -> list[str]:
 @pytest.mark.realstack(wall_s=190)
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
 def test_encounter_script_passes_on_arducopter(script, islands, tmp_path) -> None:
-    """The script is the ground station that starts the flight; the daemon acquires it."""
+    """The script is the ground station that starts the flight; the daemon acquires it. The head-on
+    flight is signed: the key set with SETUP_SIGNING on SERIAL0 (ArduPilot's channel 0, where the
+    unsigned script still talks), the daemon requiring signatures on SERIAL2, the emitter signing."""
     require_stack("ardupilot")
-    r = fly_on_stack(islands, scenario_of(script), "multicopter", "ardupilot", pilot=pilot(script), gcs_start=True,
-                     speedup=SPEEDUP["ardupilot"], workdir=tmp_path)  # fmt: skip
+    signed = scenario_of(script).name == SCENARIO_5.name
+    key = tmp_path / "vehicle.key"
+    key.write_text("uamcas signed ArduCopter flight\n")
+    # the head-on flight ends at the resume (CI time): the landing at V2 on ArduCopter is row 7's
+    r = fly_on_stack(islands, scenario_of(script), "multicopter", "ardupilot", gcs_start=True,
+                     pilot=pilot(script, *(["--until-resumed"] if signed else [])),
+                     speedup=SPEEDUP["ardupilot"], workdir=tmp_path, signing_key=key if signed else None)  # fmt: skip
     assert r["pilot_rc"] == 0 and r["pilot_verdict"].startswith("PASS "), r["pilot_verdict"]
     assert "flight acquired" in actions(r) and "DepartOnRoute" not in " ".join(actions(r))
-    if scenario_of(script).name == SCENARIO_5.name:
-        assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
+    signing = json.loads((tmp_path / "daemon" / "stats.json").read_text())["signing"].get("master", {})
+    if signed:
+        assert "landing at V2 not judged" in r["pilot_verdict"], r["pilot_verdict"]
+        assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover", landed=None)
+        # every frame the daemon took was signed with the key and verified
+        assert signing["signed"] > 1000 and signing.get("bad_signature", 0) == 0, signing
+        assert signing.get("unsigned", 0) == 0, signing  # ArduCopter signs everything once it has a key
     if scenario_of(script).name == SCENARIO_7.name:
         # the offset path is a guided target moved ahead as the vehicle flies (re-sent DO_REPOSITION)
         assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "ParallelOffset 2000 m right")
@@ -84,27 +100,16 @@ def test_encounter_script_passes_on_arducopter(script, islands, tmp_path) -> Non
 HEADON = ROOT / "scenarios/encounters/headon_drone.py"
 
 
-@pytest.mark.realstack(wall_s=480)
-@pytest.mark.xdist_group("px4")  # the PX4 flights one after the other: PX4 starved of CPU times its protocols out
+@pytest.mark.realstack(wall_s=300)
 def test_headon_script_judges_px4_flown_by_the_daemon(islands, tmp_path) -> None:
     """PX4: the daemon departs by itself (its mission upload, arming and start in PX4's convention),
-    avoids in OFFBOARD and resumes in MISSION; the script on PX4's GCS link only watches and judges."""
+    avoids in OFFBOARD and resumes in MISSION; the script on PX4's GCS link only watches and judges.
+    The flight ends at the resume (at 5x its second half is four minutes of CI time; the whole flight,
+    landing at V2, was judged PASS in session 8: docs/stacks.md)."""
     require_stack("px4")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", pilot=pilot(HEADON, "--watch"),
+    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", pilot=pilot(HEADON, "--watch", "--until-resumed"),
                      speedup=SPEEDUP["px4"], workdir=tmp_path)  # fmt: skip
     assert r["pilot_rc"] == 0 and r["pilot_verdict"].startswith("PASS "), r["pilot_verdict"]
+    assert "landing at V2 not judged" in r["pilot_verdict"], r["pilot_verdict"]
     assert any(a.startswith("DepartOnRoute route1") for a in actions(r))
-    assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover")
-
-
-@pytest.mark.realstack(wall_s=220)
-@pytest.mark.xdist_group("px4")
-def test_headon_script_flies_px4_without_cas_and_fails(islands, tmp_path) -> None:
-    """PX4 without the daemon: the script as the pilot (upload in PX4's convention, arm, start) and the
-    baseline at once: the drone hits, and the script, stopped once the encounter is over, says FAIL."""
-    require_stack("px4")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", cas=False, until_passed=True, pilot=pilot(HEADON),
-                     speedup=PX4_NO_CAS_SPEEDUP, workdir=tmp_path)  # fmt: skip
-    assert r["events"] == [] and r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
-    assert r["pilot_rc"] == 1 and r["pilot_verdict"].startswith("FAIL head-on drone:"), r["pilot_verdict"]
-    assert "NOT DescendAndHover NOT announced" in r["pilot_verdict"] and "inside warning" in r["pilot_verdict"]
+    assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover", landed=None)

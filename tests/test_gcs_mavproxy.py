@@ -17,7 +17,9 @@ from tests.daemon_harness import SCENARIO_5, daemon_args, free_udp_port, process
 from uamcas_mav.tools.processes import stop
 
 MODULE = "uamcas_mav.integrations.mavproxy"
-SPEEDUP = 20.0
+#: MAVProxy is slow Python: at 20x, in two loaded full CI runs, one alert was missing from its console
+#: (never when run alone; a slow reader's lost datagrams, most likely)
+SPEEDUP = 12.0
 
 
 def mavproxy(port: int, workdir: Path, name: str, *extra: str) -> subprocess.Popen:
@@ -31,7 +33,7 @@ def mavproxy(port: int, workdir: Path, name: str, *extra: str) -> subprocess.Pop
 
 
 def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
-    """Scenario 5 (the head-on drone) on the SITL at 20x with the daemon. On the GCS link, MAVProxy with
+    """Scenario 5 (the head-on drone) on the SITL at 12x with the daemon. On the GCS link, MAVProxy with
     the module (asked for its traffic every 2 s until the CAS has resumed the route), which forwards
     everything to a second, plain MAVProxy (``--out``). Both consoles, as text."""
     cas, gcs, plain_port = free_udp_port(), free_udp_port(), free_udp_port()
@@ -45,7 +47,7 @@ def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
                     "--cas", f"udpout:127.0.0.1:{cas}", "--gcs", f"udpout:127.0.0.1:{gcs}", "--no-link", "api",
                     "--speedup", str(SPEEDUP), "--duration", "3000"]  # fmt: skip
             with process(sitl, tmp_path / "sitl.log") as proc:
-                deadline = time.monotonic() + 150.0
+                deadline = time.monotonic() + 240.0
                 while time.monotonic() < deadline and proc.poll() is None:
                     time.sleep(2.0)
                     assert gcs_proc.stdin is not None

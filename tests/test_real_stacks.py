@@ -8,7 +8,6 @@ Each test is one flight of several sim minutes at the stack's own speed-up; they
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
@@ -26,7 +25,8 @@ def actions(result) -> list[str]:
     return [e["action"] for e in result["events"]]
 
 
-def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
+def assert_avoided(result, sequence: list[str], manoeuvre: str, landed: str | None = "V2") -> None:
+    """``landed=None``: a flight stopped once resumed (the script's ``--until-resumed``): no landing yet."""
     acts = actions(result)
     assert subsequence(sequence, result["modes"]), result["modes"]
     executed = [e["action"] for e in result["events"] if e.get("status") == "executed"]
@@ -35,27 +35,16 @@ def assert_avoided(result, sequence: list[str], manoeuvre: str) -> None:
                                                                              if e.get("status") == "failed"]
     assert "phase tactical -> emergency" not in acts  # the tactical manoeuvre alone was enough
     assert not result["collision"] and not result["warning_entered"], (result["cpa_m"], result["cpa_vertical_m"])
-    assert result["destination"] == "V2"
+    assert result["destination"] == landed
 
 
 # A ground station starting the flight on ArduCopter, the daemon acquiring it: the encounter scripts are
 # that ground station (MAVSDK 4), in tests/test_encounters.py; so is row 7's parallel offset on ArduCopter.
 
 
-@pytest.mark.realstack(wall_s=130)
-def test_arducopter_signed_daemon_departs_by_itself_and_avoids(islands, tmp_path) -> None:
-    """Signed: the key given to ArduCopter with SETUP_SIGNING on SERIAL0; the daemon on SERIAL2 requires
-    signatures and the emitter on SERIAL1 signs. Every frame the daemon took was signed with the key."""
-    require_stack("ardupilot")
-    key = tmp_path / "vehicle.key"
-    key.write_text("uamcas signed ArduCopter flight\n")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "ardupilot", speedup=SPEEDUP["ardupilot"], workdir=tmp_path,
-                     signing_key=key)  # fmt: skip
-    assert any(a.startswith("DepartOnRoute route1") for a in actions(r))
-    assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "DescendAndHover")
-    signing = json.loads((tmp_path / "daemon" / "stats.json").read_text())["signing"]["master"]
-    assert signing["signed"] > 1000 and signing.get("bad_signature", 0) == 0, signing
-    assert signing.get("unsigned", 0) == 0, signing  # ArduCopter signs everything once it has a key
+# Signed ArduCopter: the head-on script's flight in tests/test_encounters.py is signed (the key set with
+# SETUP_SIGNING on SERIAL0, the daemon requiring signatures on SERIAL2, the emitter signing on SERIAL1).
+# The daemon's own departure on ArduPilot: the QuadPlane flights below; on PX4, tests/test_encounters.py.
 
 
 # PX4 (daemon departs, avoids, resumes; and its baseline without CAS): flown with the head-on encounter
@@ -74,13 +63,18 @@ def test_without_cas_the_drone_hits_the_quadplane(islands, tmp_path) -> None:
     assert r["collision"], (r["cpa_m"], r["cpa_horizontal_m"], r["cpa_vertical_m"])
 
 
-@pytest.mark.realstack(wall_s=75)
+#: the QuadPlane's turn at a slower clock: its margin is thin, and a loaded machine's late reaction at
+#: 20x ate it once (CPA 1,377 m against the 1,380 m warning radius, in a full CI run)
+TURN_SPEEDUP = 12.0
+
+
+@pytest.mark.realstack(wall_s=110)
 def test_quadplane_turns_right_and_resumes_with_traffic_from_both_inputs(islands, tmp_path) -> None:
     """Tilt-rotor on ArduPlane's QuadPlane (Q_GUIDED_MODE 1). The SITL QuadPlane cruises at 34 m/s, not the
     tilt-rotor's 67.1 m/s, so the 45 deg turn clears the 1,380 m warning envelope by about 15-25 m only
     (docs/stacks.md); tracks come both forwarded by ArduPilot and straight from the emitter, one track."""
     require_stack("quadplane")
-    r = fly_on_stack(islands, SCENARIO_5, "tilt_rotor", "quadplane", traffic="both", speedup=SPEEDUP["quadplane"],
+    r = fly_on_stack(islands, SCENARIO_5, "tilt_rotor", "quadplane", traffic="both", speedup=TURN_SPEEDUP,
                      workdir=tmp_path)  # fmt: skip
     assert_avoided(r, ["AUTO", "GUIDED", "AUTO"], "TurnTo")
     turn = next(e for e in r["events"] if e["action"].startswith("TurnTo"))

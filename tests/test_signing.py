@@ -101,6 +101,25 @@ def test_replays_and_stale_new_streams_are_dropped_and_counted() -> None:
     assert cas.decode(heartbeat(recent))
 
 
+def test_what_we_send_follows_a_verified_clock_ahead_of_ours_and_never_a_forged_one() -> None:
+    """A vehicle whose clock runs ahead (ArduPilot SITL at 20x: its signing time is its GPS time) takes
+    a new stream only within a minute of its clock: our frames must follow its verified timestamps."""
+    ahead = NOW + 20 * NEW_STREAM_WINDOW
+    ap, cas = autopilot(ts=ahead), daemon()
+    assert cas.decode(forged(heartbeat(ap), ahead + 10**9)) == []  # not verified: does not move us
+    assert timestamp_of_frame(heartbeat(cas)) < NOW + 100
+    assert cas.decode(heartbeat(ap))
+    sent = heartbeat(cas)
+    assert timestamp_of_frame(sent) > ahead
+    vehicle = Codec(1, 1)
+    vehicle.sign(KEY, 0, ahead)
+    assert vehicle.decode(sent), vehicle.verifier.counts  # the vehicle takes our new stream
+
+
+def timestamp_of_frame(frame: bytes) -> int:
+    return int.from_bytes(frame[-12:-6], "little")
+
+
 def test_unsigned_frames_are_dropped_only_when_signing_is_required() -> None:
     plain = Codec(1, 1)
     hb = heartbeat(plain)

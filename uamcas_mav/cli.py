@@ -1,36 +1,47 @@
-"""The ``uamcas`` command. Sub-commands live beside the code they drive (``uamcas_mav/tools``)."""
+"""The ``uamcas`` command. Sub-commands live beside the code they drive (``uamcas_mav/tools``).
+
+Only the sub-command asked for is imported: every process the tools start (a daemon, a SITL, an
+emitter) would otherwise pay for matplotlib and the simulator, about a second of CPU each."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
-from sim_vehicles import cli as sitl_cli
 from uamcas_mav import __version__
-from uamcas_mav.daemon import cli as daemon_cli
 from uamcas_mav.errors import UamcasError
-from uamcas_mav.tools import campaign, decide, demo, doctor, emit, health, plot, run
+
+#: sub-command: the module whose ``add_parser`` defines it, in the order ``uamcas --help`` lists them
+COMMANDS = {
+    "decide": "uamcas_mav.tools.decide",
+    "sitl": "sim_vehicles.cli",
+    "daemon": "uamcas_mav.daemon.cli",
+    "emit": "uamcas_mav.tools.emit",
+    "run": "uamcas_mav.tools.run",
+    "demo": "uamcas_mav.tools.demo",
+    "campaign": "uamcas_mav.tools.campaign",
+    "doctor": "uamcas_mav.tools.doctor",
+    "plot": "uamcas_mav.tools.plot",
+    "health": "uamcas_mav.tools.health",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """Every sub-command, or ``only`` that one (what ``main`` builds for a command line naming it)."""
     parser = argparse.ArgumentParser(prog="uamcas", description="UAM-CAS collision avoidance for eVTOL air taxis")
     parser.add_argument("--version", action="version", version=f"uamcas {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    decide.add_parser(sub)
-    sitl_cli.add_parser(sub)
-    daemon_cli.add_parser(sub)
-    emit.add_parser(sub)
-    run.add_parser(sub)
-    demo.add_parser(sub)
-    campaign.add_parser(sub)
-    doctor.add_parser(sub)
-    plot.add_parser(sub)
-    health.add_parser(sub)
+    for name, module in COMMANDS.items():
+        if only is None or name == only:
+            importlib.import_module(module).add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    only = argv[0] if argv and argv[0] in COMMANDS else None
+    args = build_parser(only).parse_args(argv)
     try:
         return int(args.func(args))
     except UamcasError as exc:

@@ -45,6 +45,7 @@ FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 class Check:
     ok: bool
     text: str
+    judged: bool = True  # False: left out of the verdict, and the line says so (``--until-resumed``)
 
 
 @dataclass
@@ -72,6 +73,8 @@ class Encounter:
         self.flight = Flight()
         self.px4 = False
         self._tasks: list[asyncio.Task[None]] = []
+        self._seps: list[tuple[float, float, int, int]] = []
+        self._seps_done = 0  # traffic reports worked into _seps
 
     async def __aenter__(self) -> Encounter:
         self._sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -175,7 +178,8 @@ class Encounter:
 
     async def until_landed(self, timeout_s: float) -> None:
         """Until the landing, the time-out, or SIGINT / SIGTERM: a stopped script still judges what it
-        recorded (a CI run that ends the flight once the encounter is over)."""
+        recorded (a CI run that ends the flight once the encounter is over). With ``--until-resumed``,
+        until the CAS has handed the vehicle back to its mission and the traffic is behind it."""
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -183,32 +187,57 @@ class Encounter:
         try:
             end = time.monotonic() + timeout_s
             while not self.flight.landed and not stop.is_set() and time.monotonic() < end:
+                if self.args.until_resumed and self.resumed_and_clear():
+                    return
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(stop.wait(), 0.2)
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.remove_signal_handler(sig)
 
+    def resumed_and_clear(self, avoid_mode: str = "OFFBOARD") -> bool:
+        """Back in MISSION after the avoidance, and every track's last report outside the caution
+        envelope and farther than its closest so far: the closest approach is behind the vehicle."""
+        modes = self.flight.modes
+        k = modes.index("MISSION") if "MISSION" in modes else -1
+        if k < 0 or avoid_mode not in modes[k:] or "MISSION" not in modes[modes.index(avoid_mode, k) :]:
+            return False
+        closest: dict[int, float] = {}
+        last: dict[int, tuple[float, int]] = {}
+        for h, v, level, icao in self._separations():
+            r = math.hypot(h, v)
+            closest[icao] = min(closest.get(icao, math.inf), r)
+            last[icao] = (r, level)
+        return bool(last) and all(lv == 0 and r > closest[i] for i, (r, lv) in last.items())
+
     # ------------------------------------------------------------------ judging
     def cpa(self) -> tuple[float, float, int] | None:
         """Closest approach to any ADS-B track (horizontal m, vertical m, envelope level), each report
         against the vehicle's position at that moment (the last one before it)."""
-        pos, traffic = self.flight.positions, self.flight.traffic
-        if not pos or not traffic:
-            return None
-        times = np.array([t for t, _ in pos])
         best: tuple[float, float, int] | None = None
-        for t, a in traffic:
-            k = int(np.searchsorted(times, t, side="right")) - 1
-            if k < 0:
-                continue
-            p = pos[k][1]
-            h = float(geodesic_distance_m(p.latitude_deg, p.longitude_deg, a.latitude_deg, a.longitude_deg))
-            v = a.absolute_altitude_m - p.absolute_altitude_m
-            level = int(self.configuration.envelope.levels(np.array([h]), np.array([v]))[0])
+        for h, v, level, _ in self._separations():
             if best is None or math.hypot(h, v) < math.hypot(best[0], best[1]):
                 best = (h, v, level)
         return best
+
+    def _separations(self) -> list[tuple[float, float, int, int]]:
+        """(horizontal m, vertical m, envelope level, ICAO address) of each ADS-B report, against the
+        vehicle's last position before it; worked out once per report (a report's position is known
+        when it arrives), so that ``--until-resumed`` can ask often."""
+        pos, traffic, seps = self.flight.positions, self.flight.traffic, self._seps
+        if not pos:
+            return seps
+        times = np.array([t for t, _ in pos])
+        for t, a in traffic[self._seps_done :]:
+            k = int(np.searchsorted(times, t, side="right")) - 1
+            if k >= 0:
+                p = pos[k][1]
+                h = float(geodesic_distance_m(p.latitude_deg, p.longitude_deg, a.latitude_deg, a.longitude_deg))
+                v = a.absolute_altitude_m - p.absolute_altitude_m
+                level = int(self.configuration.envelope.levels(np.array([h]), np.array([v]))[0])
+                seps.append((h, v, level, a.icao_address))
+        self._seps_done = len(traffic)
+        return seps
 
     def outside(self, envelope: str) -> Check:
         c = self.cpa()
@@ -232,9 +261,13 @@ class Encounter:
         p = self.flight.progress
         total = (p.total if p is not None and p.total > 0 else 0) or self.flight.mission_total
         done = p is not None and total > 0 and p.current >= total - 1
+        if self.args.until_resumed and not self.flight.landed:
+            return Check(True, f"mission item {p.current if p else '?'}/{total or '?'} at the resume", judged=False)
         return Check(done, f"mission item {p.current if p else '?'}/{total or '?'}")
 
     def landed_at(self, vertiport: str, within_m: float) -> Check:
+        if self.args.until_resumed and not self.flight.landed:
+            return Check(True, f"landing at {vertiport}", judged=False)
         p = self.flight.landed_position
         if not self.flight.landed or p is None:
             return Check(False, "not landed")
@@ -257,13 +290,21 @@ def parser(description: str) -> argparse.ArgumentParser:
     p.add_argument("--watch", action="store_true",
                    help="do not start the flight, only judge it: the daemon departs by itself (--depart-at) "
                         "or another ground station starts it")  # fmt: skip
+    p.add_argument("--until-resumed", action="store_true",
+                   help="end once the CAS has handed the vehicle back to its mission and the traffic is behind "
+                        "it; the mission's completion and the landing are then not judged (and the line says "
+                        "so): the second half of a flight, for a CI that has no time for it")  # fmt: skip
     return p
 
 
 def verdict(name: str, checks: Iterable[Check]) -> int:
     """Print one line and give the exit code: 0 when every check holds."""
     checks = list(checks)
-    ok = all(c.ok for c in checks)
-    print(f"{'PASS' if ok else 'FAIL'} {name}: " + "; ".join(("" if c.ok else "NOT ") + c.text for c in checks))
+    ok = all(c.ok for c in checks if c.judged)
+
+    def said(c: Check) -> str:
+        return f"{c.text} not judged" if not c.judged else ("" if c.ok else "NOT ") + c.text
+
+    print(f"{'PASS' if ok else 'FAIL'} {name}: " + "; ".join(said(c) for c in checks))
     sys.stdout.flush()
     return 0 if ok else 1

@@ -89,7 +89,10 @@ class _Out:
 
 
 class AirborneEngine:
-    def __init__(self, islands: Islands, configuration: str) -> None:
+    def __init__(self, islands: Islands, configuration: str, *, sensor_range_m: float | None = None) -> None:
+        """``sensor_range_m``: the detection sensor's stated range. With it, a track born inside the
+        warning envelope, where a sensor that sees farther would have seen it closing, is suspect
+        (docs/security.md); without it that gate is off (ADS-B forwarded by an autopilot has no range)."""
         if configuration not in islands.configurations.by_name:
             raise EngineInputError(
                 f"unknown configuration {configuration!r} (one of {', '.join(islands.configurations.by_name)})"
@@ -115,6 +118,8 @@ class AirborneEngine:
         self._threat_src: tuple[np.ndarray, ...] | None = None
         self._quiet = False
         self.collision_events = 0
+        self._sensor_range_m = sensor_range_m
+        self._recent_births: list[tuple[float, int]] = []  # (step time, new tracks): the burst window
 
     @property
     def phase(self) -> Phase:
@@ -167,12 +172,15 @@ class AirborneEngine:
                 out.alerts.append(Alert(now_s, AlertLevel.DEGRADED, "no valid, current own position and velocity"))
             self._health = "degraded"
             self._tracks.count("degraded_steps", 1)
+            self._tracks.take_births()  # not judged without an own position
             return self._result(now_s, out)
         if self._health == "degraded":
             out.alerts.append(Alert(now_s, AlertLevel.INFO, "own state valid again"))
             self._health = "ok"
         if not own.on_ground:
             self._airborne(now_s, own, out)
+        elif self._tracks.has_births:
+            self._tracks.take_births()  # judged in the air only (and not kept: a day on the ground is long)
         return self._result(now_s, out)
 
     def _result(self, now_s: float, out: _Out) -> StepResult:
@@ -205,6 +213,10 @@ class AirborneEngine:
         env = self.envelope_for(own)
         own_col = np.array([[own.x_m, own.ve_m_s], [own.y_m, own.vn_m_s], [own.z_m, own.vu_m_s]])
         own_vel = own_col[:, 1]
+        if T.has_births:
+            self._judge_births(now_s, own, env, own_col, out)
+        if T.suspect_until > -math.inf:
+            self._confirm_suspects(now_s, out)
         if T.size:
             # Component-major (3, n) on the hot path: whole-row operations, no strided columns.
             pos3 = T.pos3 if T.synced_at == now_s else T.pos3 + T.vel3 * (now_s - T.t_obs)
@@ -224,6 +236,8 @@ class AirborneEngine:
             level = env.levels(horiz, rel3[2], self._ahead(env, own, rel3))
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
             threat = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
+            if T.suspect_until > -math.inf:  # a suspect has alerted; it drives nothing until confirmed
+                threat = np.where(T.confirm_at > -np.inf, NONE, threat)
             urgency = threat * 1e9 - rng
             top = int(urgency.argmax())
             top_level = int(threat[top])
@@ -286,6 +300,49 @@ class AirborneEngine:
             if now_s - self._recover_since >= self._params.recovery_s:
                 self._go(now_s, Phase.CLEAR, None, "back on the route", out)
                 self._recover_since = None
+
+    def _judge_births(self, now_s: float, own: OwnState, env: Envelope, own_col: np.ndarray, out: _Out) -> None:
+        """New tracks that are suspect: born inside the warning envelope of a sensor that sees farther
+        (never seen closing), or beyond the burst limit. Each alerts at once (one line a step)."""
+        T, tr = self._tracks, self._tracking
+        rows = T.rows_of(T.take_births())
+        if rows.size == 0:
+            return
+        self._recent_births = [(t, n) for t, n in self._recent_births if t > now_s - tr.burst_window_s]
+        self._recent_births.append((now_s, int(rows.size)))
+        window = sum(n for _, n in self._recent_births)
+        rel3 = T.pos3[:, rows] + T.vel3[:, rows] * (now_s - T.t_obs[rows]) - own_col[:, :1]
+        horiz = np.hypot(rel3[0], rel3[1])
+        inside = np.zeros(rows.size, bool)
+        if self._sensor_range_m is not None and self._sensor_range_m > env.warning_m:
+            inside = env.levels(horiz, rel3[2], self._ahead(env, own, rel3)) >= WARNING
+        burst = np.full(rows.size, window > tr.burst_new_tracks) & ~inside
+        suspect = rows[inside | burst]
+        if suspect.size == 0:
+            return
+        T.mark_suspect(suspect, T.first_seen[suspect] + tr.suspect_confirm_s)
+        T.count("suspect_inside_warning", int(inside.sum()))
+        T.count("suspect_burst", int(burst.sum()))
+        then = f"suspect: no manoeuvre before {tr.suspect_confirm_s:g} s of plausible reports"
+        if inside.any():
+            k = int(np.argmax(inside))
+            out.alerts.append(Alert(now_s, AlertLevel.WARNING, (
+                f"{int(inside.sum())} new track(s) born inside the warning envelope, {horiz[k]:.0f} m away (the "
+                f"sensor sees {self._sensor_range_m:.0f} m): {then}"), int(T.track_id[rows[k]])))  # fmt: skip
+        if burst.any():
+            k = int(np.argmax(burst))
+            out.alerts.append(Alert(now_s, AlertLevel.CAUTION, (
+                f"{window} new tracks within {tr.burst_window_s:g} s (more than {tr.burst_new_tracks}): "
+                f"{int(burst.sum())} {then}"), int(T.track_id[rows[k]])))  # fmt: skip
+
+    def _confirm_suspects(self, now_s: float, out: _Out) -> None:
+        T = self._tracks
+        done = T.confirm()
+        if done.size:
+            ids = ", ".join(str(int(i)) for i in T.track_id[done[:3]]) + (" ..." if done.size > 3 else "")
+            out.alerts.append(Alert(now_s, AlertLevel.INFO, (
+                f"{done.size} suspect track(s) confirmed ({ids}) after {self._tracking.suspect_confirm_s:g} s of "
+                "plausible reports"), int(T.track_id[done[0]])))  # fmt: skip
 
     def _ahead(self, env: Envelope, own: OwnState, rel3: np.ndarray) -> np.ndarray | None:
         """Each track's distance ahead along the ground track: what an intersecting envelope needs."""

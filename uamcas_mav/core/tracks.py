@@ -11,6 +11,10 @@ time between, plus ``jump_slack_m``: the track stays on its last plausible state
 (not newer than what the table has);
 ``expired`` counts tracks removed for not being updated within the maximum age.
 
+Suspect tracks (``mark_suspect``, judged by the engine, which knows where the ownship is): kept and
+updated like any other, each with the time it is confirmed at (``confirm_at``); the engine counts
+``suspect_inside_warning``, ``suspect_burst`` and ``suspect_confirmed`` here beside the drops.
+
 Performance: at 10 tracks numpy's per-call cost dominates (a reduction costs about 2 us here),
 so the steady state of a 10 Hz sensor (every live track updated, all valid) is checked with one
 range comparison over all fields and merged with plain assignments; the slow paths (drops,
@@ -40,6 +44,9 @@ DROP_REASONS = (
     "out_of_order",
     "expired",
     "degraded_steps",  # engine steps without a valid own state (not a track drop, counted beside them)
+    "suspect_inside_warning",  # new tracks born inside the warning envelope of a sensor that sees farther
+    "suspect_burst",  # new tracks beyond the burst limit
+    "suspect_confirmed",  # suspects still reported, plausibly, when their confirmation time came
 )
 _FUTURE_TOLERANCE_S = 1e-6
 _BIG = 1e12  # finite bound for unbounded fields, so that +-inf fails the range check
@@ -71,6 +78,9 @@ class TrackTable:
         self.pos3 = np.zeros((3, 0))
         self.vel3 = np.zeros((3, 0))
         self.votes = np.zeros((0, len(codes)), np.int64)
+        self.confirm_at = np.zeros(0)  # a suspect track's confirmation time; -inf: not suspect
+        self.suspect_until = -np.inf  # upper bound of confirm_at: "no suspect" in one comparison
+        self._births: list[NDArray[np.int64]] = []  # ids of tracks created since take_births
         self._fresh_at = -np.inf
         self.synced_at: float | None = None
         self.newest_first_seen = -np.inf  # upper bound of first_seen: "all trusted" in one comparison
@@ -244,6 +254,8 @@ class TrackTable:
             self.pos3 = np.concatenate([self.pos3, pos[:, new]], axis=1)
             self.vel3 = np.concatenate([self.vel3, vel[:, new]], axis=1)
             self.votes = np.concatenate([self.votes, np.zeros((k, self.votes.shape[1]), np.int64)])
+            self.confirm_at = np.concatenate([self.confirm_at, np.full(k, -np.inf)])
+            self._births.append(ids[new])
             self._select(np.argsort(self.track_id, kind="stable"))
             # Rows moved: find the updated and the new rows again, then vote once for each.
             at = np.searchsorted(self.track_id, ids[upd])
@@ -268,6 +280,40 @@ class TrackTable:
         self.pos3 = self.pos3[:, index]
         self.vel3 = self.vel3[:, index]
         self.votes = self.votes[index]
+        self.confirm_at = self.confirm_at[index]
+
+    @property
+    def has_births(self) -> bool:
+        return bool(self._births)
+
+    def take_births(self) -> NDArray[np.int64]:
+        """Ids of the tracks created since the last call (some may have expired since)."""
+        born = np.concatenate(self._births) if self._births else np.zeros(0, np.int64)
+        self._births = []
+        return born
+
+    def mark_suspect(self, rows: NDArray[np.int64], confirm_at: NDArray[np.float64]) -> None:
+        """Rows suspect until a report at or after ``confirm_at`` (one time per row)."""
+        if rows.size:
+            self.confirm_at[rows] = confirm_at
+            self.suspect_until = max(self.suspect_until, float(confirm_at.max()))
+
+    def confirm(self) -> NDArray[np.int64]:
+        """Suspects reported again at or after their confirmation time (every report in between passed
+        the gates, or the track kept its last plausible state): no longer suspect. Their rows."""
+        due = np.flatnonzero((self.t_obs >= self.confirm_at) & (self.confirm_at > -np.inf))
+        self.confirm_at[due] = -np.inf
+        self.count("suspect_confirmed", int(due.size))
+        if not (self.confirm_at > -np.inf).any():
+            self.suspect_until = -np.inf
+        return due
+
+    def rows_of(self, ids: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Rows of those of ``ids`` still in the table."""
+        idx = np.searchsorted(self.track_id, ids)
+        ok = idx < self.size
+        ok[ok] = self.track_id[idx[ok]] == ids[ok]
+        return idx[ok]
 
     def class_code_of(self, i: int) -> int:
         """Majority class over the DETECT window (ties: the lower code, i.e. unknown first)."""

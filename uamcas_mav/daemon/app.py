@@ -100,8 +100,10 @@ class Daemon:
         traffic: Endpoint | None = None,
         status_file: Path | None = None,
         signing: Signing | None = None,
+        sensor_range_m: float | None = None,
     ) -> None:
         self.islands = islands
+        self.sensor_range_m = sensor_range_m
         self.signing = signing
         self.status_file = status_file
         self.configuration = configuration
@@ -113,7 +115,7 @@ class Daemon:
         self.master = master
         self.traffic_endpoint = traffic
         self.lockstep = lockstep
-        self.engine = AirborneEngine(islands, configuration)
+        self.engine = AirborneEngine(islands, configuration, sensor_range_m=sensor_range_m)
         self.departure = DepartureCheck(islands, departure_s, routes) if departure_s is not None else None
         ground = [(x, y, v.elevation_amsl_m - geo.frame.origin_alt_amsl_m)
                   for (x, y), v in zip(geo.vertiport_xy_m, geo.vertiports.values(), strict=True)]  # fmt: skip
@@ -508,7 +510,7 @@ class Daemon:
     def _rebooted(self) -> None:
         """The autopilot's clock went back: it rebooted. The engine starts again on the new clock."""
         self.stats["autopilot_reboots"] += 1
-        self.engine = AirborneEngine(self.islands, self.configuration)
+        self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
         self.confirm.cancel()
         if self.flight.phase is not F.WAITING:
             self._flight_to(F.WAITING, "autopilot rebooted")
@@ -628,7 +630,8 @@ class Daemon:
                     self._event(now_s, self.engine.phase.value, "not acquired", None,
                                 f"airborne in {self.handler.mode_name(self.own.mode)}, not the mission")  # fmt: skip
                 return
-            self.engine = AirborneEngine(self.islands, self.configuration)  # a new flight
+            # a new flight
+            self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
             self.authority = Authority(self.handler)
             self._diverting, self._landing_commanded, self._said_not_mission = None, False, False
             self._flight_to(F.AIRBORNE, "flight acquired")

@@ -60,6 +60,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--routes", default="route1,route2", help="preferred and alternate route")
     p.add_argument(
+        "--sensor-range",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the detection sensor's stated range: a track first seen inside the warning envelope is then "
+        "suspect (no manoeuvre before it is confirmed; docs/security.md). Default: no stated range (ADS-B)",
+    )
+    p.add_argument(
         "--lockstep", action="store_true", help="step on the built-in SITL's lockstep TIMESYNC (docs/sitl.md)"
     )
     p.add_argument("--islands", type=Path, default=None)
@@ -103,6 +111,8 @@ def run(args: argparse.Namespace) -> int:
         raise UamcasError(f"--routes: no route {', '.join(unknown)} (known: {', '.join(islands.geography.routes)})")
     if args.depart_at is not None and not (math.isfinite(args.depart_at) and args.depart_at >= 0):
         raise UamcasError(f"--depart-at {args.depart_at:g}: a departure time is seconds >= 0 of the autopilot's clock")
+    if args.sensor_range is not None and not (math.isfinite(args.sensor_range) and args.sensor_range > 0):
+        raise UamcasError(f"--sensor-range {args.sensor_range:g}: a range is metres > 0")
     mqtt_password = None
     if args.mqtt:
         broker = parse_mqtt_url(args.mqtt)  # a bad URL is an error now, not a reconnect loop later
@@ -132,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
         traffic=parse_endpoint(args.traffic) if args.traffic else None,
         status_file=args.status_file,
         signing=signing.from_arguments(args),
+        sensor_range_m=args.sensor_range,
     )
 
     # What start-up built (islands, pymavlink's dialect, pyproj) lives as long as the process: out of the

@@ -32,6 +32,9 @@ class Tracking:
     own_state_max_age_s: float
     speed_gate_factor: float = 1.5  # a track faster than this times its class's fastest (dive, stoop) is dropped
     jump_slack_m: float = 150.0  # a report may land this far beyond where the class's speed could have taken it
+    suspect_confirm_s: float = 2.0  # a suspect track drives a manoeuvre only after this long of plausible reports
+    burst_new_tracks: int = 20  # more new ids than this within burst_window_s: the ones beyond are suspect
+    burst_window_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,9 @@ def load_intruders(path: Path) -> Intruders:
         own_state_max_age_s=tr.float("own_state_max_age_s", min=0.0, exclusive_min=True),
         speed_gate_factor=tr.float("speed_gate_factor", default=1.5, min=1.0),
         jump_slack_m=tr.float("jump_slack_m", default=150.0, min=0.0),
+        suspect_confirm_s=tr.float("suspect_confirm_s", default=2.0, min=0.0),
+        burst_new_tracks=tr.int("burst_new_tracks", default=20, min=1),
+        burst_window_s=tr.float("burst_window_s", default=1.0, min=0.0, exclusive_min=True),
     )
     tr.done()
     u = root.table("unpredictable")

@@ -154,11 +154,18 @@ class Codec:
         return self._verified(good)
 
     def _verified(self, msgs: list[MAVLinkMessage]) -> list[MAVLinkMessage]:
-        """With a key, only the frames the verifier takes, each judged on its bytes as received."""
+        """With a key, only the frames the verifier takes, each judged on its bytes as received.
+
+        What we send then carries at least the newest verified timestamp, as ArduPilot does with its
+        own: a peer whose clock runs ahead of ours (a SITL at 20x moves its signing clock with its GPS
+        time) refuses a new stream more than a minute behind its clock, and would refuse ours for good."""
         v = self.verifier
         if v is None or not msgs:
             return msgs
-        return [m for m in msgs if v.accept(bytes(m.get_msgbuf()))]
+        taken = [m for m in msgs if v.accept(bytes(m.get_msgbuf()))]
+        if taken and v.timestamp > self._tx.signing.timestamp:
+            self._tx.signing.timestamp = v.timestamp
+        return taken
 
     def _fast(self, data: bytes) -> tuple[list[MAVLinkMessage], int]:
         """The leading run of well-formed hot frames, decoded as pymavlink's ``decode`` would; and where

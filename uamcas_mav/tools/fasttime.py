@@ -178,7 +178,7 @@ def fly(
     own.s.t_s = t
     own.depart(t)
     events.append(Event(t, "clear", f"take-off on {route}", None))
-    engine = AirborneEngine(islands, configuration) if cas else None
+    engine = AirborneEngine(islands, configuration, sensor_range_m=scenario.sensor.range_m) if cas else None
     env = islands.configurations[configuration].envelope
     best = (math.inf, math.inf, math.inf, math.nan)  # distance, horizontal, vertical, time
     collision = warning = False

@@ -137,6 +137,8 @@ def fly(
                     "--log-dir",
                     str(events.parent),
                     "--lockstep",
+                    "--sensor-range",  # the SITL's sensor is the scenario's: its range is stated
+                    str(scenario.sensor.range_m),
                     *(["--mqtt", mqtt] if mqtt else []),
                     *(["--islands", str(islands_dir)] if islands_dir else []),
                 ],

@@ -116,7 +116,7 @@ def fly_on_stack(
         elif not cas or gcs_start:
             items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
             gcs.fly_mission(sp.gcs_url, items)
-        _wait_flight(emitter, work / "daemon.log" if cas else None, flight_s, work)
+        _wait_flight(emitter, work / "daemon.log" if cas else None, flight_s, work, pilot_proc if pilot else None)
         if pilot is not None:
             if until_passed and pilot_proc.poll() is None:
                 pilot_proc.send_signal(signal.SIGINT)  # the encounter is over: judge it
@@ -147,11 +147,14 @@ def mavsdk_url(url: str) -> str:
 NO_FLIGHT = ("mission upload refused", "mission start MISSION_START", "arming COMPONENT_ARM_DISARM", "flight postponed")
 
 
-def _wait_flight(emitter: subprocess.Popen, daemon_log: Path | None, timeout_s: float, work: Path) -> None:
-    """Until the emitter has seen the landing (or the encounter pass); a loaded machine runs a stack
+def _wait_flight(
+    emitter: subprocess.Popen, daemon_log: Path | None, timeout_s: float, work: Path, pilot: subprocess.Popen | None
+) -> None:
+    """Until the emitter has seen the landing (or the encounter pass), or the pilot program has ended
+    (its verdict is in: a script's ``--until-resumed``, or a failure); a loaded machine runs a stack
     slower than its speed-up, hence the margin."""
     end = time.monotonic() + timeout_s
-    while emitter.poll() is None:
+    while emitter.poll() is None and (pilot is None or pilot.poll() is None):
         if time.monotonic() > end:
             raise UamcasError(f"no landing within {timeout_s:.0f} s of wall time; see {work}")
         if daemon_log is not None and any(s in daemon_log.read_text() for s in NO_FLIGHT):
