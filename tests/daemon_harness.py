@@ -6,12 +6,15 @@ from __future__ import annotations
 
 import contextlib
 import json
+import random
 import selectors
 import socket
 import subprocess
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,11 +31,23 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
 
 
-class UdpProxy:
-    """SITL <-> proxy <-> daemon. ``cut`` drops both directions; ``inject`` sends to the daemon from
-    the address it pinned as its peer; ``from_daemon`` holds every message the daemon sent."""
+@dataclass
+class LinkFaults:
+    """What a bad radio does to datagrams, each direction alike, drawn from one seeded generator."""
 
-    def __init__(self, daemon_port: int) -> None:
+    drop: float = 0.0  # the share lost
+    duplicate: float = 0.0  # the share sent twice
+    reorder: float = 0.0  # the share held back and sent after the next one
+    seed: int = 0
+
+
+class UdpProxy:
+    """SITL <-> proxy <-> daemon. ``cut`` drops both directions; ``faults`` drop, duplicate and reorder
+    datagrams (counted in ``fault_counts``); ``inject`` sends to the daemon from the address it pinned
+    as its peer; ``from_daemon`` holds every message the daemon sent; ``to_daemon`` counts every
+    datagram sent to the daemon (forwarded, duplicated or injected)."""
+
+    def __init__(self, daemon_port: int, faults: LinkFaults | None = None) -> None:
         self.sitl_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sitl_side.bind(("127.0.0.1", 0))
         self.port = self.sitl_side.getsockname()[1]  # the SITL's --cas points here
@@ -43,7 +58,12 @@ class UdpProxy:
         self.cut = False
         self.drop_to_sitl: Callable[[Any], bool] | None = None  # drop chosen daemon messages
         self.from_daemon: list[Any] = []
-        self.to_daemon = 0
+        self.forwarded = 0  # datagrams sent to the daemon by the proxy's thread
+        self.injected = 0  # ... by inject (the test's thread: two counters, no lost update)
+        self.faults = faults
+        self.fault_counts: Counter[str] = Counter()
+        self._rng = random.Random(faults.seed if faults else 0)
+        self._held: dict[str, bytes | None] = {"to": None, "from": None}
         self._raw: dict[str, list[bytes]] = {"to": [], "from": []}  # every datagram, both ways
         self._codec = Codec(255, 0)
         self._stop = threading.Event()
@@ -63,8 +83,7 @@ class UdpProxy:
                 if key.fileobj is self.sitl_side:
                     self.sitl_addr = addr
                     if not self.cut:
-                        self.daemon_side.sendto(data, self.daemon_addr)
-                        self.to_daemon += 1
+                        self._pass("to", data)
                 else:
                     msgs = self._codec.decode(data)
                     with self._lock:
@@ -73,7 +92,33 @@ class UdpProxy:
                         continue
                     if self.drop_to_sitl is not None and any(self.drop_to_sitl(m) for m in msgs):
                         continue
-                    self.sitl_side.sendto(data, self.sitl_addr)
+                    self._pass("from", data)
+
+    def _pass(self, way: str, data: bytes) -> None:
+        """Forward one datagram, through the faults if there are any."""
+        out = [data]
+        f = self.faults
+        if f is not None:
+            rng = self._rng
+            if rng.random() < f.drop:
+                self.fault_counts[f"dropped_{way}"] += 1
+                out = []
+            elif rng.random() < f.duplicate:
+                self.fault_counts[f"duplicated_{way}"] += 1
+                out = [data, data]
+            if out and self._held[way] is None and rng.random() < f.reorder:
+                self.fault_counts[f"reordered_{way}"] += 1
+                self._held[way], out = out[0], out[1:]
+            elif out and self._held[way] is not None:
+                out.append(self._held[way])  # the held one goes after this one: reordered
+                self._held[way] = None
+        for d in out:
+            if way == "to":
+                self.daemon_side.sendto(d, self.daemon_addr)
+                self.forwarded += 1
+            else:
+                assert self.sitl_addr is not None
+                self.sitl_side.sendto(d, self.sitl_addr)
 
     def to_daemon_frames(self) -> list[bytes]:
         """The frames the SITL sent towards the daemon, as bytes."""
@@ -90,6 +135,11 @@ class UdpProxy:
 
     def inject(self, data: bytes) -> None:
         self.daemon_side.sendto(data, self.daemon_addr)
+        self.injected += 1
+
+    @property
+    def to_daemon(self) -> int:
+        return self.forwarded + self.injected
 
     def sent(self, type_: str) -> list[Any]:
         with self._lock:

@@ -29,6 +29,8 @@ from uamcas_mav.core.outputs import (
 from uamcas_mav.geo.cpa import cpa_scalar
 from uamcas_mav.islands.configurations import COLLISION, WARNING
 
+pytestmark = pytest.mark.batch
+
 
 @dataclass(frozen=True)
 class Row:

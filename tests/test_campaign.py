@@ -16,7 +16,7 @@ from uamcas_mav.campaign.runner import fly_all
 from uamcas_mav.cli import main as cli
 from uamcas_mav.scenario import load_scenario
 
-pytestmark = pytest.mark.xdist_group("campaign")  # one worker flies the campaign once for the module
+pytestmark = [pytest.mark.xdist_group("campaign"), pytest.mark.batch]  # one worker flies the campaign once
 
 VT = "vectored_thrust"
 FIRST = {  # SPEC's tactical action per row (vectored thrust: head-on drones turn right)

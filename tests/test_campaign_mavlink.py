@@ -13,6 +13,8 @@ from uamcas_mav.campaign.plan import Flight, find_scenarios
 from uamcas_mav.campaign.results import manoeuvre_sequence
 from uamcas_mav.campaign.runner import fly
 
+pytestmark = pytest.mark.batch
+
 AIRBORNE = find_scenarios(pattern="airborne/*")
 
 

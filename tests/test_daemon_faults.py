@@ -5,6 +5,7 @@ mode the autopilot refuses, a pilot taking over, a daemon restart mid-flight; an
 from __future__ import annotations
 
 import datetime
+import itertools
 import json
 import os
 import random
@@ -14,9 +15,11 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from tests.daemon_harness import (
+    LinkFaults,
     M,
     UdpProxy,
     commands,
@@ -30,9 +33,11 @@ from tests.daemon_harness import (
     statustexts,
     wait_for,
 )
+from tests.mqtt_broker import Subscriber, broker
 from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
+from uamcas_mav.mqtt.subscriber import Dedupe
 
 SPEEDUP = 20.0  # 40x flaked once beside the real-stack flights (a resume after a restart flown late)
 CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, ResumeRoute at 431 s, lands at 820 s
@@ -63,6 +68,7 @@ def fly(tmp_path, *, sitl_extra=PAST_RESUME, daemon_extra=("--depart-at", "0"), 
     return proxy, logs
 
 
+@pytest.mark.slow(wall_s=30)
 def test_link_cut_restored_and_tlog(tmp_path) -> None:
     def cut(proxy, sitl, logs):
         wait_for(lambda: proxy.sent("MISSION_ITEM_INT"), 30, "the mission upload")
@@ -162,6 +168,7 @@ def impostor(daemon_port: int, n: int = 20) -> None:
             time.sleep(0.02)
 
 
+@pytest.mark.slow(wall_s=30)
 def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
     sent: dict[str, int] = {}
 
@@ -192,6 +199,7 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
     assert s["link_losses"] == 0  # 10,000 datagrams in a burst did not starve the heartbeats
 
 
+@pytest.mark.slow(wall_s=30)
 def test_guided_refused_is_retried_then_escalated(tmp_path) -> None:
     proxy, logs = fly(tmp_path, sitl_extra=("--deny-mode", "GUIDED", *PAST_RESUME))
     ev = events(logs)
@@ -205,6 +213,7 @@ def test_guided_refused_is_retried_then_escalated(tmp_path) -> None:
     assert stats(logs)["commands"]["escalated"] >= 1
 
 
+@pytest.mark.slow(wall_s=30)
 def test_pilot_mode_change_stops_commanding(tmp_path) -> None:
     gcs = Codec(255, 190)
 
@@ -228,6 +237,7 @@ def test_pilot_mode_change_stops_commanding(tmp_path) -> None:
     assert later_cmds == [], later_cmds
 
 
+@pytest.mark.slow(wall_s=30)
 def test_restart_mid_flight_reacquires_and_avoids(tmp_path) -> None:
     dport = free_udp_port()
     proxy = UdpProxy(dport)
@@ -282,3 +292,66 @@ def test_json_log_lines(tmp_path) -> None:
     assert any(x["msg"].startswith("listening on") and x["level"] == "INFO" for x in lines)
     assert any("no autopilot HEARTBEAT" in x["msg"] and x["level"] == "WARNING" for x in lines)
     assert lines[-1]["msg"].startswith("stopped: ")  # SIGTERM: a clean stop with its counters
+
+
+@pytest.mark.slow(wall_s=65)
+def test_a_lossy_link_cut_ten_times_still_avoids_and_mqtt_loses_nothing(tmp_path) -> None:
+    """Issue 11's bad radio, from the mission start on: 20 % of the datagrams lost, 5 % duplicated, 5 %
+    reordered, each way, and the link cut 10 times for 1-5 s of the flight's time (at 10x: 0.1-0.5 s
+    of wall time, under the daemon's 3 s link-loss time) between the caution entry and the resume.
+    The avoidance still happens, or the daemon escalates it honestly (a command unanswered three
+    times: failed, said at CRITICAL); on MQTT every event arrives once (a duplicated ACK made no
+    second event)."""
+    speedup = 10.0
+    rng = random.Random(5)
+    with broker(tmp_path) as b:
+        sub = Subscriber(b.port, "uamcas/v1/#")
+        dport = free_udp_port()
+        proxy = UdpProxy(dport)
+        logs = tmp_path / "daemon"
+        cuts = []
+        try:
+            args = daemon_args(dport, CONFIG, logs, "--depart-at", "0", "--mqtt", b.url)
+            with process(args, tmp_path / "d.log") as d:
+                wait_for(lambda: log_has(tmp_path / "d.log", "MQTT connected"), 30, "the daemon's MQTT link")
+                with process(sitl_args(proxy.port, CONFIG, speedup, *PAST_RESUME), tmp_path / "sitl.log") as s:
+                    wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 60, "the mission start")
+                    proxy.faults = LinkFaults(drop=0.2, duplicate=0.05, reorder=0.05, seed=5)
+                    time.sleep(330.0 / speedup)  # to about 330 s of flight, before the caution entry at 372 s
+                    for _ in range(10):  # over about 100 s of flight, the encounter's
+                        cut_s = rng.uniform(1.0, 5.0) / speedup
+                        proxy.cut = True
+                        time.sleep(cut_s)
+                        proxy.cut = False
+                        cuts.append(cut_s * speedup)
+                        time.sleep(rng.uniform(3.0, 7.0) / speedup)
+                    s.wait(timeout=180)
+                assert d.poll() is None, "the daemon died"
+            time.sleep(1.0)  # the last events to the subscriber
+        finally:
+            proxy.close()
+            sub.close()
+    assert len(cuts) == 10 and all(1.0 <= c <= 5.0 for c in cuts)
+    total = proxy.forwarded + sum(v for k, v in proxy.fault_counts.items() if k.startswith("dropped"))
+    assert proxy.fault_counts["dropped_to"] > 0.15 * total * 0.5, proxy.fault_counts  # the faults were there
+    assert proxy.fault_counts["duplicated_from"] > 0 and proxy.fault_counts["reordered_from"] > 0
+    done = executed(logs)
+    ev = events(logs)
+    failed = [e for e in ev if e.get("status") == "failed"]
+    phases = {e["phase"] for e in ev}
+    assert "collision" not in phases, done
+    if failed:  # a command unanswered three times: escalated, said at CRITICAL to the ground station
+        assert any(sev == M.MAV_SEVERITY_CRITICAL and "FAILED" in text for sev, text in statustexts(proxy)), failed
+    else:  # the turn flown; then resumed, or (a turn late by the link's retries) the emergency and the diversion
+        diverted = "emergency" in phases and any(d.startswith("DivertTo") for d in done)
+        assert done[0].startswith("TurnTo") and (done[-1] == "ResumeRoute" or diverted), done
+    st = stats(logs)
+    assert st["link"].get("handler_errors", 0) == 0
+    dedupe = Dedupe()
+    got = [e for e in (dedupe.accept(p) for t, p, _ in sub.received if not t.endswith("/status")) if e]
+    seqs = [e["seq"] for e in got if e.get("seq") is not None]
+    journal = [json.loads(line) for line in (logs / "mqtt-outbox.jsonl").read_text().splitlines()]
+    created = max(r.get("seq", r.get("ack", 0)) for r in journal)
+    assert sorted(seqs) == list(range(1, created + 1)) and not dedupe.gaps, (dedupe.gaps, created)
+    assert dedupe.duplicates == 0  # nothing published twice, whatever the radio duplicated
+    assert all(a != b for a, b in itertools.pairwise(done)), done  # a duplicated ACK: no second "executed"

@@ -255,3 +255,46 @@ def test_the_daemon_sends_a_long_alert_whole(islands) -> None:
     for part in (first, second):
         assert [m.chunk_seq for m in part] == [0, 1]
         assert reassemble([(m.chunk_seq, m.text.encode()) for m in part]) == text
+
+
+def test_a_mission_upload_over_a_lossy_link_repeats_the_step_it_is_at(islands) -> None:
+    """No answer to an item: the item again (not the whole upload), and each step that goes through
+    has its retries afresh; the autopilot simulated losing the first two answers to every item."""
+    from uamcas_mav.daemon.mission_client import MAX_RETRIES, RETRY_S, MissionClient
+    from uamcas_mav.mavlink.route_mission import route_mission
+
+    items = route_mission(islands.geography, "route1")
+    mav = Codec(1, 196).mav
+    client = MissionClient(mav)
+    t = 0.0
+    assert client.upload(items, t)[0].get_type() == "MISSION_COUNT"
+    ap = Codec(1, 1).mav
+    for seq in range(len(items)):
+        (item,), _ = client.handle(ap.mission_request_int_encode(1, 196, seq, 0), t)
+        assert item.get_type() == "MISSION_ITEM_INT" and item.seq == seq
+        for _ in range(2):  # lost twice: sent again each time, the same item
+            t += RETRY_S
+            (again,), note = client.poll(t)
+            assert note is None and again.seq == seq
+    assert client.stats["retries"] == 2 * len(items) > MAX_RETRIES  # more than one step's worth in all
+    _, done = client.handle(ap.mission_ack_encode(1, 196, mavlink.MAV_MISSION_ACCEPTED, 0), t)
+    assert done == "uploaded" and client.items == items
+
+
+def test_the_autopilot_clock_takes_a_reboot_but_not_a_forged_jump() -> None:
+    from uamcas_mav.daemon.clock import MAX_RATE, AutopilotClock
+
+    c = AutopilotClock()
+    assert c.observe(100.0, wall_s=0.0) == "ok"
+    assert c.observe(100.0 + MAX_RATE * 0.1, wall_s=0.1) == "ok"  # a SITL at its fastest
+    assert c.observe(2_247_811.7, wall_s=0.2) == "implausible"  # 26 days on in 0.1 s of wall time
+    assert c.observe(440_103.6, wall_s=0.3) == "implausible"  # back, but to no time a reboot starts at
+    assert c.observe(float("nan"), wall_s=0.3) == "implausible" and c.t_s == 200.0 and c.implausible == 3
+    assert c.reboots == 0
+    assert c.observe(0.0, wall_s=4.0) == "implausible"  # one stamp at 0 ...
+    assert c.observe(200.1, wall_s=4.1) == "ok"  # ... and the old clock goes on: no reboot
+    assert c.observe(0.0, wall_s=4.2) == "implausible" and c.observe(0.0, wall_s=4.3) == "implausible"  # no later
+    assert c.observe(200.5, wall_s=4.4) == "ok"
+    assert c.observe(3.0, wall_s=5.0) == "implausible"  # a genuine reboot's first stamp ...
+    assert c.observe(3.2, wall_s=5.2) == "rebooted" and c.t_s == 3.2 and c.reboots == 1  # ... and its second
+    assert c.observe(4.0, wall_s=6.0) == "ok" and c.t_s == 4.0

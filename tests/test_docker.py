@@ -24,7 +24,7 @@ from tests.mqtt_broker import Subscriber, free_tcp_port
 ROOT = Path(__file__).resolve().parents[1]
 TOOLS = {"dockerd": "docker.io", "docker": "docker.io", "debootstrap": "debootstrap",
          "docker-compose": "docker-compose"}  # fmt: skip
-pytestmark = pytest.mark.xdist_group("docker")
+pytestmark = [pytest.mark.xdist_group("docker"), pytest.mark.slow(wall_s=130)]
 
 
 def need_tools() -> None:

@@ -49,6 +49,7 @@ def fly_on_sitl(script: Path, tmp_path: Path, *, cas: bool, timeout_s: float = 2
         return subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
 
 
+@pytest.mark.slow(wall_s=60)
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
 def test_encounter_script_passes_on_the_builtin_sitl(script, tmp_path) -> None:
     r = fly_on_sitl(script, tmp_path, cas=True)
@@ -56,6 +57,7 @@ def test_encounter_script_passes_on_the_builtin_sitl(script, tmp_path) -> None:
     assert r.returncode == 0 and verdict.startswith("PASS "), verdict
 
 
+@pytest.mark.slow(wall_s=45)
 def test_without_the_daemon_the_headon_script_fails(tmp_path) -> None:
     # 40 s at 25x: past the CPA (718 s of sim time), short of the landing
     r = fly_on_sitl(ROOT / "scenarios/encounters/headon_drone.py", tmp_path, cas=False, timeout_s=40.0)

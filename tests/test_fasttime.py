@@ -15,6 +15,8 @@ from uamcas_mav.cli import main
 from uamcas_mav.scenario import load_scenario
 from uamcas_mav.tools.fasttime import fly
 
+pytestmark = pytest.mark.batch
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
 

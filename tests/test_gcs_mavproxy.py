@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from tests.daemon_harness import SCENARIO_5, daemon_args, free_udp_port, process
@@ -62,6 +63,7 @@ def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
     return out.read_text(), (tmp_path / "plain.out").read_text()
 
 
+@pytest.mark.slow(wall_s=90)
 def test_mavproxy_shows_vehicle_modes_intruders_and_cas_alerts(tmp_path) -> None:
     console, plain = fly_with_mavproxy(tmp_path)
     assert "Detected vehicle 1:1" in console and "Detected vehicle 1:196" in console, console[-3000:]

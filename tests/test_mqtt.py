@@ -10,6 +10,7 @@ import os
 import signal
 import time
 
+import pytest
 from paho.mqtt import publish
 
 from tests.daemon_harness import (
@@ -101,6 +102,7 @@ def test_the_outbox_keeps_what_it_delivered_for_a_replay(tmp_path) -> None:
     assert [e.seq for e in again.history] == [3, 4, 5, 6, 7] and [e.seq for e in again.pending] == [8]
 
 
+@pytest.mark.slow(wall_s=33)
 def test_flight_events_reach_a_subscriber_through_a_forgetful_broker(tmp_path) -> None:
     """Issue 11's sequence: a QoS-1 subscriber with a persistent session, the broker with mosquitto's
     defaults (persistence off) SIGKILLed mid-flight and restarted; the daemon reconnects and flushes

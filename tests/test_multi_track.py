@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -15,6 +16,8 @@ from uamcas_mav.core.airborne import AirborneEngine
 from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.core.outputs import AlertLevel, Hover, TurnTo
 from uamcas_mav.core.phases import Phase
+
+pytestmark = pytest.mark.batch
 
 V = 78.0  # vectored thrust cruise, flying north along x = 0
 Z = 304.8
@@ -109,6 +112,7 @@ def test_hover_timeout_ends_in_a_heading_change_away(islands) -> None:
     st.tuples(st.floats(-80, 80), st.floats(-80, 80), st.floats(-5, 5)),
     st.floats(1.0, 120.0),
 )  # fmt: skip
+
 def test_a_track_out_of_reach_never_conflicts(tracks, own_vel, horizon_s) -> None:
     """The conflict check's prefilter is sound: for any ownship velocity within the speed bound, a track
     it leaves out is one ``conflicts`` does not flag. Each track is placed to pass ``miss`` from the

@@ -9,7 +9,11 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from tests.daemon_harness import SCENARIO_5
+
+pytestmark = pytest.mark.batch
 
 KML = "{http://www.opengis.net/kml/2.2}"
 

@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.daemon_harness import free_udp_port, log_has
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,6 +27,7 @@ def readme_commands() -> list[list[str]]:
     return [shlex.split(line, comments=True) for line in lines if line.strip()]
 
 
+@pytest.mark.slow(wall_s=36)
 def test_the_readme_recipe_avoids_the_headon_drone(tmp_path) -> None:
     cmds = readme_commands()
     daemon = next(c for c in cmds if c[:2] == [".venv/bin/uamcas", "daemon"] and "udpin:0.0.0.0:14541" in c)

@@ -11,6 +11,8 @@ from tests.conftest import CONFIGS
 from uamcas_mav.tools.decide import render
 from uamcas_mav.tools.run import fly
 
+pytestmark = pytest.mark.batch
+
 SCENARIO_5 = Path(__file__).resolve().parent.parent / "scenarios/airborne/05_drone_headon_predictable.toml"
 
 

@@ -11,6 +11,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_vehicles.lockstep import EchoCompanion
 from tests.sitl_process import free_udp_port, sitl_process
 
+pytestmark = pytest.mark.batch
+
 M = mavlink
 
 

@@ -108,6 +108,7 @@ class Positions:
         self._task.cancel()
 
 
+@pytest.mark.slow(wall_s=28)
 @pytest.mark.asyncio
 async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
     port = free_udp_port()

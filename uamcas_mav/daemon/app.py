@@ -82,6 +82,14 @@ F = FlightPhase
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
+#: what only the autopilot's own component says (ADS-B comes from a receiver's component, 156, as well)
+AUTOPILOT_ONLY = frozenset({
+    "GLOBAL_POSITION_INT", "COMMAND_ACK", "PARAM_VALUE", "EXTENDED_SYS_STATE", "SYS_STATUS", "ATTITUDE",
+    "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK",
+    "MISSION_CURRENT", "MISSION_ITEM_REACHED",
+})  # fmt: skip
+
+
 class Daemon:
     def __init__(
         self,
@@ -371,16 +379,23 @@ class Daemon:
         if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
             self.stats["other_system"] += 1
             return
+        if t in AUTOPILOT_ONLY and msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
+            # another component of the vehicle (a camera, a gimbal, a forged frame): its acknowledgements,
+            # mission replies, parameters and states are not the autopilot's (counted, ignored)
+            name = "own_state" if t == "GLOBAL_POSITION_INT" else t.lower()
+            self.stats[f"{name}_other_component"] += 1
+            return
         self.streams.seen(msg.get_msgId(), self._timer())
         if t == "ADSB_VEHICLE":
             self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "autopilot")
             self._want_step()
         elif t == "GLOBAL_POSITION_INT":
-            if msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:  # own state is the autopilot's alone
-                self.stats["own_state_other_component"] += 1
+            verdict = self.clock.observe(msg.time_boot_ms / 1000.0, time.monotonic())
+            if verdict == "implausible":  # its position is as little to be trusted as its time
+                self.stats["own_state_implausible_time"] += 1
                 return
             self.own.update(msg)
-            if self.clock.observe(msg.time_boot_ms / 1000.0):
+            if verdict == "rebooted":
                 self._rebooted()
             self._want_step()
         elif t == "HEARTBEAT":

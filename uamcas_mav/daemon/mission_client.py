@@ -16,8 +16,12 @@ from uamcas_mav.mavlink.route_mission import RouteItem, item_message
 
 M = mavlink
 RETRY_S = 1.0
-MAX_RETRIES = 5
+#: a step of a transfer (the count, an item, the last ACK) is asked again at most this often, counted
+#: afresh at every step that goes through: over a link losing 20 % each way an exchange fails 36 % of
+#: the time, and 9 failures in a row happen once in 10,000
+MAX_RETRIES = 8
 MAX_REFUSALS = 5  # an upload refused by the autopilot is tried again this many times
+MAX_ITEMS = 1000  # a mission read back longer than this is no route of ours, nor anyone's sane one
 
 
 class MissionClient:
@@ -31,6 +35,7 @@ class MissionClient:
         self._last_s = 0.0
         self._retries = 0
         self._refusals = 0
+        self._progress = 0
         self._last_msg: Any = None
         self.stats: Counter[str] = Counter()
 
@@ -38,12 +43,14 @@ class MissionClient:
     def upload(self, items: list[RouteItem], now_s: float) -> list[Any]:
         self._upload = list(items)
         self._refusals = 0
+        self._progress = 0  # items asked for so far
         self.state = "uploading"
         return self._ask(self.mav.mission_count_encode(*self.target, len(items), 0), now_s)
 
     # ------------------------------------------------------------------ download
     def download(self, now_s: float) -> list[Any]:
         self.state = "downloading"
+        self._count = 0  # until the autopilot's MISSION_COUNT: an item before it is unexpected
         self._got: list[RouteItem | None] = []
         return self._ask(self.mav.mission_request_list_encode(*self.target, 0), now_s)
 
@@ -59,8 +66,11 @@ class MissionClient:
             if not 0 <= msg.seq < len(self._upload):
                 self.stats["bad_item_request"] += 1
                 return [], None
-            self._last_s = now_s
-            return [item_message(self.mav, msg.seq, self._upload[msg.seq], self.target)], None
+            reply = item_message(self.mav, msg.seq, self._upload[msg.seq], self.target)
+            if msg.seq >= self._progress:  # a step further: its own retries (a repeated request is not)
+                self._progress, self._retries = msg.seq + 1, 0
+            self._last_msg, self._last_s = reply, now_s  # no answer to it: sent again (poll)
+            return [reply], None
         if self.state == "uploading" and t == "MISSION_ACK":
             if msg.type != M.MAV_MISSION_ACCEPTED:
                 # ArduPilot answers NO_SPACE while its mission storage is still starting up: the whole
@@ -75,6 +85,9 @@ class MissionClient:
             self.items, self.state = self._upload, "done"
             return [], "uploaded"
         if self.state == "downloading" and t == "MISSION_COUNT":
+            if msg.count > MAX_ITEMS:
+                self.stats["bad_count"] += 1  # no route has that many: a corrupted or forged count
+                return [], None
             self._count = int(msg.count)
             self._got = [None] * self._count
             if self._count == 0:
@@ -83,7 +96,7 @@ class MissionClient:
             return self._ask(self.mav.mission_request_int_encode(*self.target, 0, 0), now_s), None
         if self.state == "downloading" and t == "MISSION_ITEM_INT":
             seq = int(msg.seq)
-            if not 0 <= seq < self._count:
+            if not 0 <= seq < len(self._got):
                 self.stats["bad_item"] += 1
                 return [], None
             self._got[seq] = RouteItem(int(msg.command), msg.x * 1e-7, msg.y * 1e-7, float(msg.z))
