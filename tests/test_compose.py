@@ -5,6 +5,7 @@ The image build and a real `docker-compose up` are tests/test_docker.py's."""
 
 from __future__ import annotations
 
+import getpass
 import os
 import re
 import shutil
@@ -29,11 +30,14 @@ SERVICES = {"mosquitto", "sitl", "cas"}
 PROFILES = {"ardupilot", "cas-ardupilot", "emit-ardupilot", "mavproxy"}
 
 
-def resolved(env: dict[str, str], *profiles: str) -> dict:
-    """The file as docker-compose resolves it (variables substituted, anchors merged)."""
+def resolved(env: dict[str, str], *profiles: str, files: tuple[str, ...] = ()) -> dict:
+    """The file (with ``files`` over it) as docker-compose resolves it (variables substituted, anchors
+    merged)."""
     if COMPOSE is None:
         pytest.fail("docker-compose is missing: the README's test command installs it (Debian docker-compose)")
-    args = [COMPOSE, "-f", str(ROOT / "docker-compose.yml"), *(a for p in profiles for a in ("--profile", p)), "config"]
+    over = [a for f in files for a in ("-f", str(ROOT / f))]
+    args = [COMPOSE, "-f", str(ROOT / "docker-compose.yml"), *over, *(a for p in profiles for a in ("--profile", p)),
+            "config"]  # fmt: skip
     r = subprocess.run(args, capture_output=True, text=True, timeout=60, env={**os.environ, **env}, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     return yaml.safe_load(r.stdout)
@@ -58,7 +62,7 @@ def test_compose_file_is_valid_and_names_its_services() -> None:
 
 def as_process(cmd: list[str], logs: Path) -> list[str]:
     """A service's command on this machine: compose's service names are loopback here."""
-    names = r"(udpout:|tcp:|mqtt://)(cas|mosquitto|sitl|ardupilot|host\.docker\.internal):"
+    names = r"(udpout:|tcp:|mqtts?://|@)(cas|mosquitto|sitl|ardupilot|host\.docker\.internal):"
     # ("$$" is compose's escaped "$": `config` prints it escaped)
     out = [re.sub(names, r"\g<1>127.0.0.1:", a).replace("/logs", str(logs)).replace("$$", "$") for a in cmd]
     if out[0] == "uamcas":
@@ -113,6 +117,70 @@ def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) ->
         stop(procs.pop(3))  # the SITL gone: the daemon's link is lost and its check turns red
         time.sleep(1.0)
         wait_for(lambda: not healthy("cas"), 15, "the daemon unhealthy without its autopilot")
+    finally:
+        for p in reversed(procs):
+            stop(p)
+
+
+def test_the_secure_variant_runs_as_processes_with_tls_and_passwords(tmp_path) -> None:
+    """docker/secure.yml over the file: mosquitto with docker/mosquitto-secure.conf and the ACL, the
+    credentials from scripts/mqtt-credentials; its health check (TLS up, anonymous refused) and the
+    daemon's exact command (mqtts, the CA, the password file) against it: connected, publishing as sys1."""
+    creds = tmp_path / "mqtt"
+    r = subprocess.run([str(ROOT / "scripts/mqtt-credentials"), str(creds), "mosquitto", "sys1:vehicle-secret",
+                        "ops:ops-secret"], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    (creds / "sys1.password").write_text("vehicle-secret")
+    port = {"cas": free_udp_port(), "mqtts": free_tcp_port()}
+    env = {"UAMCAS_CAS_PORT": str(port["cas"]), "UAMCAS_MQTT_CREDENTIALS": str(creds)}
+    s = resolved(env, files=("docker/secure.yml",))["services"]
+    mounts = {}  # container path -> here, from the resolved volumes
+    for name in ("mosquitto", "cas"):
+        for v in s[name]["volumes"]:  # "SOURCE:TARGET[:ro]" (docker-compose 1) or a mapping (2)
+            source, target = (v["source"], v["target"]) if isinstance(v, dict) else v.split(":")[:2]
+            if source.startswith("/"):  # a bind mount, not a named volume
+                mounts[target] = source
+    assert mounts["/mosquitto/config/mosquitto.conf"] == str(ROOT / "docker/mosquitto-secure.conf")
+    assert mounts["/run/uamcas/sys1.password"] == str(creds / "sys1.password")
+    logs = tmp_path / "logs"
+    logs.mkdir()
+
+    def here(argv: list[str]) -> list[str]:
+        out = []
+        for a in as_process(argv, logs):
+            for inside, outside in sorted(mounts.items(), key=lambda kv: -len(kv[0])):
+                a = a.replace(inside, outside)
+            out.append(a.replace("/mosquitto/certs/", f"{creds}/").replace("8883", str(port["mqtts"])))
+        return out
+
+    conf = (ROOT / "docker/mosquitto-secure.conf").read_text()
+    outside = {
+        "/mosquitto/config/passwd": str(creds / "passwd"), "/mosquitto/config/acl": str(ROOT / "docker/mosquitto.acl"),
+        "/mosquitto/certs/": f"{creds}/", "/mosquitto/data/": f"{tmp_path}/",
+        "listener 8883": f"listener {port['mqtts']} 127.0.0.1",
+    }  # fmt: skip
+    for inside, there in outside.items():
+        conf = conf.replace(inside, there)
+    (tmp_path / "mosquitto.conf").write_text(conf + f"user {getpass.getuser()}\n")  # stay us (tests/mqtt_broker.py)
+    procs: list[subprocess.Popen] = []
+
+    def healthy() -> bool:
+        test = s["mosquitto"]["healthcheck"]["test"]
+        assert test[0] == "CMD-SHELL"
+        cmd = here(["sh", "-c", test[1].replace("-h localhost", "-h 127.0.0.1")])
+        return subprocess.run(cmd, capture_output=True, timeout=20).returncode == 0
+
+    try:
+        with (tmp_path / "mosquitto.log").open("w") as fh:
+            procs.append(subprocess.Popen([MOSQUITTO, "-c", str(tmp_path / "mosquitto.conf")], stdout=fh,
+                                          stderr=subprocess.STDOUT))  # fmt: skip
+        wait_for(healthy, 20, "the secure broker's health check")
+        cas = here(s["cas"]["command"])
+        assert "mqtts://sys1@127.0.0.1:" + str(port["mqtts"]) in cas
+        with (tmp_path / "cas.log").open("w") as fh:
+            procs.append(subprocess.Popen(cas, cwd=ROOT, stdout=fh, stderr=subprocess.STDOUT))
+        wait_for(lambda: "MQTT connected" in (tmp_path / "cas.log").read_text(), 30, "the daemon on the secure broker")
+        assert "error" not in (tmp_path / "cas.log").read_text().lower()
     finally:
         for p in reversed(procs):
             stop(p)

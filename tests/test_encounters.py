@@ -99,19 +99,22 @@ def test_encounter_script_passes_on_arducopter(script, islands, tmp_path) -> Non
         assert r["cpa_horizontal_m"] > 900.0  # beside the drone on the offset path (the warning radius is 830 m)
 
 
-HEADON = ROOT / "scenarios/encounters/headon_drone.py"
-
-
 @pytest.mark.realstack(wall_s=300)
-def test_headon_script_judges_px4_flown_by_the_daemon(islands, tmp_path) -> None:
+@pytest.mark.xdist_group("px4")  # the PX4 flights one after the other: PX4 starved of CPU times its protocols out
+@pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.stem)
+def test_encounter_script_judges_px4_flown_by_the_daemon(script, islands, tmp_path) -> None:
     """PX4: the daemon departs by itself (its mission upload, arming and start in PX4's convention),
     avoids in OFFBOARD and resumes in MISSION; the script on PX4's GCS link only watches and judges.
-    The flight ends at the resume (at 5x its second half is four minutes of CI time; the whole flight,
-    landing at V2, was judged PASS in session 8: docs/stacks.md)."""
+    The flight ends at the resume (at 5x its second half is four minutes of CI time; the head-on
+    flight to the end, landing at V2, was judged PASS in session 8: docs/stacks.md)."""
     require_stack("px4")
-    r = fly_on_stack(islands, SCENARIO_5, "multicopter", "px4", pilot=pilot(HEADON, "--watch", "--until-resumed"),
-                     speedup=SPEEDUP["px4"], workdir=tmp_path)  # fmt: skip
+    watch = pilot(script, "--watch", "--until-resumed")
+    r = fly_on_stack(islands, scenario_of(script), "multicopter", "px4", pilot=watch, speedup=SPEEDUP["px4"],
+                     workdir=tmp_path)  # fmt: skip
     assert r["pilot_rc"] == 0 and r["pilot_verdict"].startswith("PASS "), r["pilot_verdict"]
     assert "landing at V2 not judged" in r["pilot_verdict"], r["pilot_verdict"]
     assert any(a.startswith("DepartOnRoute route1") for a in actions(r))
-    assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover", landed=None)
+    if scenario_of(script).name == SCENARIO_5.name:
+        assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "DescendAndHover", landed=None)
+    if scenario_of(script).name == SCENARIO_7.name:  # the offset path: an OFFBOARD setpoint moved ahead
+        assert_avoided(r, ["MISSION", "OFFBOARD", "MISSION"], "ParallelOffset 2000 m right", landed=None)
