@@ -125,7 +125,7 @@ def test_hostile_frames_into_the_daemon_and_the_sitl_then_the_encounter_is_flown
                 time.sleep(1.0)
                 rss_after = rss_kb(d.pid)
                 assert "DepartOnRoute" not in (tmp_path / "daemon.log").read_text(), "the fuzz ran into the flight"
-                s.wait(timeout=180)
+                s.wait(timeout=2 * (DEPART_S + 520.0) / SPEEDUP + 60)  # the flight's own length, doubled
             assert d.poll() is None, "the daemon died"
     finally:
         proxy.close()
