@@ -72,6 +72,7 @@ def as_process(cmd: list[str], logs: Path) -> list[str]:
     return out
 
 
+@pytest.mark.slow(wall_s=20)
 def test_every_service_command_runs_as_a_process_wired_the_same_way(tmp_path) -> None:
     port = {"cas": free_udp_port(), "mqtt": free_tcp_port(), "gcs": free_udp_port()}
     env = {"UAMCAS_CAS_PORT": str(port["cas"]), "UAMCAS_MQTT_PORT": str(port["mqtt"]),

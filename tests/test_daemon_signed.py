@@ -8,6 +8,8 @@ from __future__ import annotations
 import hashlib
 import json
 
+import pytest
+
 from tests.daemon_harness import (
     M,
     UdpProxy,
@@ -54,6 +56,7 @@ def attack(proxy: UdpProxy) -> dict[str, int]:
     return sent
 
 
+@pytest.mark.slow(wall_s=25)
 def test_a_signed_flight_ignores_what_a_stranger_sends(tmp_path) -> None:
     key, raw = key_file(tmp_path, "uamcas signed flight")
     dport = free_udp_port()

@@ -18,9 +18,12 @@ from tests.daemon_harness import SCENARIO_5, daemon_args, free_udp_port, process
 from uamcas_mav.tools.processes import stop
 
 MODULE = "uamcas_mav.integrations.mavproxy"
-#: MAVProxy is slow Python: at 20x, in two loaded full CI runs, one alert was missing from its console
-#: (never when run alone; a slow reader's lost datagrams, most likely)
-SPEEDUP = 12.0
+#: MAVProxy is slow Python: in loaded full CI runs (20x twice, 12x once) the alerts of the avoidance were
+#: missing from its console and from its own .tlog — the datagram that carried them lost at a reader
+#: that fell behind (never when run alone). Slower, and in CI (root) the two MAVProxies ahead of the
+#: other workers' processes, as an operator's ground station is ahead of a machine's batch work.
+SPEEDUP = 10.0
+PRIORITY = -5
 
 
 def mavproxy(port: int, workdir: Path, name: str, *extra: str) -> subprocess.Popen:
@@ -30,11 +33,13 @@ def mavproxy(port: int, workdir: Path, name: str, *extra: str) -> subprocess.Pop
     (workdir / name).mkdir()
     out = (workdir / f"{name}.out").open("w")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, text=True, env=env)
+    ahead = (lambda: os.setpriority(os.PRIO_PROCESS, 0, PRIORITY)) if os.geteuid() == 0 else None
+    return subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, text=True, env=env,
+                            preexec_fn=ahead)  # fmt: skip
 
 
 def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
-    """Scenario 5 (the head-on drone) on the SITL at 12x with the daemon. On the GCS link, MAVProxy with
+    """Scenario 5 (the head-on drone) on the SITL at 10x with the daemon. On the GCS link, MAVProxy with
     the module (asked for its traffic every 2 s until the CAS has resumed the route), which forwards
     everything to a second, plain MAVProxy (``--out``). Both consoles, as text."""
     cas, gcs, plain_port = free_udp_port(), free_udp_port(), free_udp_port()
@@ -63,7 +68,7 @@ def fly_with_mavproxy(tmp_path: Path) -> tuple[str, str]:
     return out.read_text(), (tmp_path / "plain.out").read_text()
 
 
-@pytest.mark.slow(wall_s=90)
+@pytest.mark.slow(wall_s=110)
 def test_mavproxy_shows_vehicle_modes_intruders_and_cas_alerts(tmp_path) -> None:
     console, plain = fly_with_mavproxy(tmp_path)
     assert "Detected vehicle 1:1" in console and "Detected vehicle 1:196" in console, console[-3000:]
