@@ -87,7 +87,11 @@ def fly_on_stack(
         if stack == "px4":  # PX4 takes its parameters over MAVLink; its onboard link is free until the daemon binds it
             conn = gcs.connect(sp.daemon_url)
             try:
-                gcs.set_params(conn, vehicle_params(stack, islands, configuration))
+                # PX4's offboard-loss time is its own clock's: at a speed-up it is that much shorter in wall
+                # time. Scaled, the daemon keeps the wall-time budget a real PX4 gives it at 1x (1 s); a
+                # loaded CI run at 5x lost OFFBOARD to POSCTL with the default (200 ms of wall time)
+                loss = {"COM_OF_LOSS_T": min(60.0, 1.0 * speedup)}
+                gcs.set_params(conn, {**vehicle_params(stack, islands, configuration), **loss})
             finally:
                 conn.close()
         to = [sp.traffic_in_url] if traffic != "direct" or not cas else []
