@@ -3,8 +3,9 @@
 The bench plays the autopilot and the sensor: HEARTBEAT (ArduCopter, armed, AUTO), own state
 at 10 Hz in cruise, and N background tracks at 10 Hz each (far off, no threat), in real time.
 
-1. Latency: a trusted track (observed for longer than the 3 s DETECT window, outside the caution
-   envelope) is moved inside it by one ADSB_VEHICLE; the time from sending that datagram to
+1. Latency: a trusted track (observed for longer than the 3 s DETECT window, 80 m outside the caution
+   envelope) is moved 100 m, inside it, by one ADSB_VEHICLE (within what the jump gate lets a track
+   move in 0.1 s: 1.5 x 25 m/s x 0.1 s + 150 m); the time from sending that datagram to
    receiving the daemon's first guided command (DO_SET_MODE GUIDED), both stamped with
    ``perf_counter`` in this process. The bench ACKs the commands, moves the track out, ACKs the
    resume and repeats. To make a trial take ~2 s instead of ~20 s, the daemon runs with a copy of
@@ -14,6 +15,9 @@ at 10 Hz in cruise, and N background tracks at 10 Hz each (far off, no threat), 
    datagrams handled per CPU second of the daemon (utime + stime from /proc), and the kernel's
    drop counter for its socket says whether it kept up in wall time too.
 3. Resident memory (VmRSS) of the daemon with 1,000 live tracks.
+4. ``--signed``: the ingest paced at 60,000 ADSB_VEHICLE/s into a daemon started with ``--signing-key``
+   and ``--require-signing``, every frame signed (fresh ones: a frame sent twice is a replay), and the
+   daemon's count of the frames whose signature it verified.
 
 Run: .venv/bin/python bench/bench_daemon.py [--trials 20]
 """
@@ -184,13 +188,13 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
             seen = len(ap.commands)
             for _, m in new:
                 ap.ack(m.command)
-            if phase == "settle":  # the trial track, trusted outside caution (3 km ahead)
-                ap.send(ap.track(trial_id, 3000.0, 0.0))
+            if phase == "settle":  # the trial track, trusted outside caution (1,670 m), 1,750 m ahead
+                ap.send(ap.track(trial_id, 1750.0, 0.0))
                 if age > 4.0:
                     state.update(phase="armed")
             elif phase == "armed":
                 state["trigger"] = time.perf_counter()
-                ap.send(ap.track(trial_id, 1000.0, 0.0))  # inside the 1,670 m caution envelope
+                ap.send(ap.track(trial_id, 1650.0, 0.0))  # inside the 1,670 m caution envelope
                 state.update(phase="wait", since=state["trigger"])
             elif phase == "wait":
                 guided = [t for t, m in new if m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 4]
@@ -201,7 +205,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
                 elif age > 3.0:
                     raise RuntimeError(f"no guided command within 3 s; see {work}/daemon-{n_tracks}.log")
                 else:
-                    ap.send(ap.track(trial_id, 1000.0, 0.0))
+                    ap.send(ap.track(trial_id, 1650.0, 0.0))
             elif phase == "clear":  # the track is gone; wait for the resume and the quiet sky
                 if any(m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 3 for _, m in new):
                     state.update(phase="cool", since=time.perf_counter())
@@ -258,24 +262,70 @@ def ingest_rate(ap: FakeAutopilot, pid: int, port: int) -> dict:
     flood = [ap.track(200_000 + i, 30_000 + (i // 100) * 100, (i % 100) * 100) for i in range(5000)]
     out: dict = {}
     for name, rate in (("paced", 20_000), ("paced_60k", 60_000), ("max", math.inf)):
-        c0, d0, t0, sent = cpu_s(pid), kernel_drops(port), time.perf_counter(), 0
-        while time.perf_counter() - t0 < 4.0:
-            chunk = flood[(sent % 5000) : (sent % 5000) + 200]
-            for f in chunk:
-                ap.send(f)
-            sent += len(chunk)
-            ap.t_ms += 10
-            ap.position()
-            ahead = t0 + sent / rate - time.perf_counter()
-            if ahead > 0:
-                time.sleep(ahead)
-        wall = time.perf_counter() - t0
-        time.sleep(1.0)  # let it drain
-        used, dropped = cpu_s(pid) - c0, kernel_drops(port) - d0
-        handled = sent - dropped
-        out[name] = {"sent_per_s": round(sent / wall), "dropped": dropped, "handled_per_wall_s": round(handled / wall),
-                     "handled_per_cpu_s": round(handled / used)}  # fmt: skip
+        out[name] = flood_at(ap, pid, port, lambda sent: flood[sent % 5000 : sent % 5000 + 200], rate)
     return {"ingest": out}
+
+
+def flood_at(ap: FakeAutopilot, pid: int, port: int, chunk_at, rate: float, seconds: float = 4.0) -> dict:
+    """``chunk_at(sent)`` (the next frames) at ``rate`` a second for ``seconds``, the autopilot's state
+    between chunks; what the daemon handled (sent minus the kernel's drops) per wall and CPU second."""
+    c0, d0, t0, sent = cpu_s(pid), kernel_drops(port), time.perf_counter(), 0
+    while time.perf_counter() - t0 < seconds:
+        chunk = chunk_at(sent)
+        if not chunk:
+            break
+        for f in chunk:
+            ap.send(f)
+        sent += len(chunk)
+        ap.t_ms += 10
+        ap.position()
+        ahead = t0 + sent / rate - time.perf_counter()
+        if ahead > 0:
+            time.sleep(ahead)
+    wall = time.perf_counter() - t0
+    time.sleep(1.0)  # let it drain
+    used, dropped = cpu_s(pid) - c0, kernel_drops(port) - d0
+    handled = sent - dropped
+    return {"sent_per_s": round(sent / wall), "dropped": dropped, "handled_per_wall_s": round(handled / wall),
+            "handled_per_cpu_s": round(handled / used)}  # fmt: skip
+
+
+def ingest_signed(work: Path) -> dict:
+    """60,000 signed ADSB_VEHICLE/s for 4 s into a daemon that requires signing: handled per CPU
+    second, kernel drops, and how many the daemon's verifier took (all of them, or the bench says so)."""
+    from uamcas_mav.mavlink.signing import timestamp_of
+
+    key = b"\x42" * 32
+    (work / "key").write_text(key.hex())
+    islands = load_islands()
+    frame = islands.geography.frame
+    port = free_udp_port()
+    logs = work / "daemon-signed"
+    args = ["daemon", "--master", f"udpin:127.0.0.1:{port}", "--config", "multicopter", "--log-dir", str(logs),
+            "--signing-key", str(work / "key"), "--require-signing"]  # fmt: skip
+    with (work / "daemon-signed.log").open("w") as fh:
+        proc = start_uamcas(args, fh)
+    time.sleep(2.0)
+    ap = FakeAutopilot(port, (frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_amsl_m))
+    now = timestamp_of(time.time())
+    ap.ap.sign(key, 0, now)
+    ap.sensor.sign(key, 0, now)
+    rate, seconds = 60_000, 4.0
+    n = int(rate * seconds)
+    flood = [ap.track(300_000 + i % 5000, 30_000 + (i % 5000 // 100) * 100, (i % 100) * 100) for i in range(n)]
+    try:
+        for _ in range(20):  # acquired: its HEARTBEAT and state, signed
+            ap.heartbeat()
+            ap.t_ms += 100
+            ap.position()
+            time.sleep(0.1)
+        result = flood_at(ap, proc.pid, port, lambda sent: flood[sent : sent + 200], rate, seconds + 1.0)
+    finally:
+        ap.close()
+        stop(proc)
+    s = json.loads((logs / "stats.json").read_text())
+    result.update(verifier=s["signing"]["master"], adsb_from_autopilot=s["adsb"].get("from_autopilot"))
+    return {"signed_paced_60k": result}
 
 
 def main() -> None:
@@ -283,9 +333,13 @@ def main() -> None:
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--tracks", type=int, nargs="+", default=[10, 1000], help="background track counts")
     p.add_argument("--no-ingest", action="store_true", help="latency only (ingest runs with the largest count)")
+    p.add_argument("--signed", action="store_true", help="the signed ingest only (item 4 above)")
     a = p.parse_args()
     print(machine())
     work = Path(tempfile.mkdtemp(prefix="uamcas-bench-daemon-"))
+    if a.signed:
+        print(json.dumps(ingest_signed(work)))
+        return
     top = max(a.tracks)
     rows = [run(n, a.trials, work, ingest=n == top and not a.no_ingest) for n in a.tracks]
     for r in rows:

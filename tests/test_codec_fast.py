@@ -1,5 +1,6 @@
 """The codec's fast path for the hot messages decodes exactly what pymavlink decodes: valid datagrams,
-truncated ones, corrupted ones, mixed with other messages, signed and MAVLink 1 frames."""
+truncated ones, corrupted ones, mixed with other messages, signed and MAVLink 1 frames; and with a
+key, the signature check takes and counts the same frames either way."""
 
 from __future__ import annotations
 
@@ -31,9 +32,16 @@ def _frames(mav: mavlink.MAVLink) -> st.SearchStrategy[bytes]:
     return st.one_of(adsb, gpi, att, hb, ts, other).map(encoded)  # fmt: skip
 
 
+KEY = bytes(range(32))
+
+
 @st.composite
 def datagrams(draw) -> bytes:
     mav = mavlink.MAVLink(None, srcSystem=draw(u8), srcComponent=draw(u8))
+    if draw(st.booleans()):  # signed by a sender with the key (or another: a bad signature)
+        s = mav.signing
+        s.secret_key, s.sign_outgoing = draw(st.sampled_from([KEY, bytes(32)])), True
+        s.link_id, s.timestamp = draw(u8), draw(st.integers(1, 2**40))
     frames = draw(st.lists(_frames(mav), min_size=1, max_size=6))
     if draw(st.booleans()):  # a signed-flag frame or a MAVLink 1 frame somewhere: pymavlink's
         odd = bytearray(frames[0])
@@ -67,6 +75,33 @@ def test_the_fast_path_decodes_what_pymavlink_decodes(data) -> None:
     slow.fast = False
     assert _seen(fast.decode(data)) == _seen(slow.decode(data))
     assert fast.errors == slow.errors
+
+
+@settings(max_examples=1000, deadline=None)
+@given(st.lists(datagrams(), min_size=1, max_size=4), st.booleans())
+def test_with_a_key_the_fast_path_takes_and_counts_what_the_slow_path_does(data, require) -> None:
+    fast, slow = Codec(255, 0), Codec(255, 0)
+    slow.fast = False
+    for c in (fast, slow):
+        c.sign(KEY, 0, 2**39)
+        c.verifier.require = require
+    for d in data:  # one after another: a stream's timestamp carries over to the next datagram
+        assert _seen(fast.decode(d)) == _seen(slow.decode(d))
+    assert fast.errors == slow.errors
+    assert fast.verifier.counts == slow.verifier.counts and fast.verifier.streams == slow.verifier.streams
+
+
+def test_signed_hot_frames_take_the_fast_path() -> None:
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=156)
+    mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = KEY, True, 2**39
+    frames = [bytes(mav.adsb_vehicle_encode(i, 1, 2, 1, 3, 4, 5, 6, b"DRN00001", 14, 0, 0x1F, 0).pack(mav))
+              for i in range(3)]  # fmt: skip
+    codec = Codec(255, 0)
+    codec.sign(KEY, 0, 2**39)
+    good, at = codec._fast(b"".join(frames))
+    assert at == sum(map(len, frames)) and [m._header.incompat_flags for m in good] == [1, 1, 1]
+    assert [m.ICAO_address for m in codec.decode(b"".join(frames))] == [0, 1, 2]
+    assert codec.verifier.counts["signed"] == 3
 
 
 def test_the_fast_path_takes_the_hot_messages() -> None:

@@ -177,7 +177,6 @@ class Daemon:
         self._last_state_s = -math.inf
         self._step_pending = False
         self.stats: Counter[str] = Counter()
-        self.events: list[dict[str, Any]] = []
         self._text_id = 0  # the last long STATUSTEXT's id (its chunks share it)
 
     # ------------------------------------------------------------------ run
@@ -228,11 +227,13 @@ class Daemon:
             self.mqtt.close()
 
     def status(self) -> dict[str, Any]:
-        """For ``--status-file`` (a health check): is it connected, to what, doing what."""
+        """For ``--status-file`` (a health check): is it connected, to what, doing what, and what it has
+        counted so far (a soak samples it)."""
         return {"master": str(self.master), "link_up": self.handler is not None and self.watch.up,
                 "autopilot": self.handler.name if self.handler is not None else None,
                 "flight": self.flight.phase.value, "phase": self.engine.phase.value,
-                "mqtt": None if self.mqtt is None else self.mqtt.connected}  # fmt: skip
+                "mqtt": None if self.mqtt is None else self.mqtt.connected,
+                "counters": self.counters()}  # fmt: skip
 
     def counters(self) -> dict[str, Any]:
         """Everything the daemon counted: what it did, and every input it dropped and why."""
@@ -254,6 +255,9 @@ class Daemon:
             "commands": dict(self.confirm.stats),
             "mission": dict(self.missions.stats),
             "mqtt": {**self.mqtt.stats, **self.mqtt.outbox.stats} if self.mqtt else {},
+            "tracks_live": self.engine.tracks.size,
+            "outbox_pending": len(self.mqtt.outbox.pending) if self.mqtt else 0,
+            "outbox_history": len(self.mqtt.outbox.history) if self.mqtt else 0,
             "link_losses": self.watch.losses,
         }
 
@@ -351,7 +355,7 @@ class Daemon:
 
     def _event(self, t_s: float, phase: str, action: str, track: int | None, detail: str = "", **extra: Any) -> None:
         e = {"t_s": round(t_s, 3), "phase": phase, "action": action, "track": track, "detail": detail, **extra}
-        self.events.append(e)
+        self.stats["events"] += 1  # kept in events.jsonl, not in memory: a day's flight would grow it
         if self._events_out is not None:
             self._events_out.write(json.dumps(e) + "\n")
         _log.info("t=%.1f %s %s %s", t_s, phase, action, detail)

@@ -78,6 +78,8 @@ _ENCODE_FAST = {
 _Header = mavlink.MAVLink_header
 _new = object.__new__
 _ZEROS = tuple(bytes(k) for k in range(256))  # the zero bytes a stripped payload is padded back with
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNED_TAIL = 2 + mavlink.MAVLINK_SIGNATURE_BLOCK_LEN  # CRC and signature after a signed frame's payload
 
 
 class Codec:
@@ -137,7 +139,7 @@ class Codec:
 
     def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
         """Every whole frame of the datagram. The hot messages come off a fast path while the datagram
-        goes well (whole, unsigned MAVLink 2 frames with a good CRC); from the first frame that is
+        goes well (whole MAVLink 2 frames with a good CRC, signed or not); from the first frame that is
         anything else, pymavlink parses the rest — from a frame boundary, so exactly as it would have
         parsed the whole datagram (``tests/test_codec_fast.py``)."""
         good, at = self._fast(datagram) if self.fast else ([], 0)
@@ -168,35 +170,38 @@ class Codec:
         return taken
 
     def _fast(self, data: bytes) -> tuple[list[MAVLinkMessage], int]:
-        """The leading run of well-formed hot frames, decoded as pymavlink's ``decode`` would; and where
-        that run ends."""
+        """The leading run of well-formed hot frames, decoded as pymavlink's ``decode`` would (a signed
+        one as pymavlink decodes it without a key: the signature is ``Verifier``'s to check, after);
+        and where that run ends."""
         out: list[MAVLinkMessage] = []
         at, n = 0, len(data)
-        while at + 12 <= n and data[at] == 0xFD and data[at + 2] == 0:  # MAVLink 2, no flag (unsigned)
-            mlen = data[at + 1]
-            end = at + 12 + mlen
+        while at + 12 <= n and data[at] == 0xFD and data[at + 2] <= _SIGNED:  # MAVLink 2, no flag but signed
+            mlen, signed = data[at + 1], data[at + 2]
+            crc_at = at + 10 + mlen
+            end = crc_at + (_SIGNED_TAIL if signed else 2)
             ft = _FAST.get(data[at + 7] | data[at + 8] << 8 | data[at + 9] << 16)
             if ft is None or end > n:
                 break
-            crc = data[end - 2] | data[end - 1] << 8
-            if mcrf4xx(data[at + 1 : end - 2] + ft.crc_extra, 0xFFFF) != crc:
+            crc = data[crc_at] | data[crc_at + 1] << 8
+            if mcrf4xx(data[at + 1 : crc_at] + ft.crc_extra, 0xFFFF) != crc:
                 break
-            payload = data[at + 10 : end - 2]
+            payload = data[at + 10 : crc_at]
             wire = ft.unpack(payload + _ZEROS[ft.size - mlen] if mlen < ft.size else payload[: ft.size])
             msgbuf = bytearray(data) if at == 0 and end == n else bytearray(data[at:end])
-            header = _Header(ft.cls.id, 0, data[at + 3], mlen, *data[at + 4 : at + 7])
+            header = _Header(ft.cls.id, signed, data[at + 3], mlen, *data[at + 4 : at + 7])
+            tail = crc_at - end  # pymavlink's _payload: from byte 6 to the CRC
             if ft.template is not None:
                 m = _new(ft.cls)
                 d = m.__dict__
                 d.update(ft.template)
                 d.update(zip(ft.fields, wire, strict=True))
-                d["_header"], d["_msgbuf"], d["_payload"], d["_crc"] = header, msgbuf, msgbuf[6:-2], crc
+                d["_header"], d["_msgbuf"], d["_payload"], d["_crc"] = header, msgbuf, msgbuf[6:tail], crc
             else:
                 args = [wire[j] for j in ft.order]
                 for i in ft.strings:
                     args[i] = args[i].rstrip(b"\x00")
                 m = ft.cls(*args)
-                m._header, m._msgbuf, m._payload, m._crc = header, msgbuf, msgbuf[6:-2], crc
+                m._header, m._msgbuf, m._payload, m._crc = header, msgbuf, msgbuf[6:tail], crc
             out.append(m)
             at = end
         return out, at
