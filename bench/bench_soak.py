@@ -42,7 +42,9 @@ def main() -> int:
     rss = [x["rss_mb"] for x in s]
     f = r.final
     print(f"  flown: {plan.hours:g} h of autopilot time in {r.wall_s:.0f} s ({plan.hours * 3600 / r.wall_s:.1f}x), "
-          f"{r.driver['tracks_born']:,} track ids, {r.driver['encounters']} encounters")  # fmt: skip
+          f"{r.driver['tracks_born']:,} track ids, {r.driver['encounters']} encounters; the stand-in's clock "
+          f"slipped {r.driver['slips']} times, {r.driver['slipped_s']} s of wall time in all "
+          f"(longest {r.driver['longest_slip_s']} s)")  # fmt: skip
     print(f"  daemon RSS: {r.samples[1]['rss_mb']:.1f} MB at the start, {rss[0]:.1f} MB after the warm-up "
           f"({plan.warmup_s / 60:.0f} min), {max(rss):.1f} MB at most after it, "
           f"{rss[-1]:.1f} MB at the end")  # fmt: skip

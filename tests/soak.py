@@ -52,6 +52,10 @@ CRUISE_M_S, CLIMB_M_S, DESCENT_M_S, ACCEL_M_S2 = 30.6, 2.5, 2.0, 2.0
 ENCOUNTER_AHEAD_M, ENCOUNTER_SIDE_M, ENCOUNTER_M_S = 4000.0, 1000.0, 10.0
 MISSION_POINTS = 24
 TICK_S = 0.1  # the stand-in's step: own state at 10 Hz
+#: wall seconds behind its schedule after which the stand-in's clock slips instead of catching up: a
+#: catch-up would send seconds of autopilot time in one burst, which no autopilot does (and whose
+#: track reports the daemon, stepping once per burst, would rightly find stale)
+SLIP_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -72,7 +76,7 @@ class SoakResult:
     plan: SoakPlan
     samples: list[dict[str, Any]] = field(default_factory=list)  # per sample: t_s, wall_s, rss_mb, counters
     final: dict[str, Any] = field(default_factory=dict)  # the daemon's stats.json
-    driver: dict[str, int] = field(default_factory=dict)  # what the stand-in sent and saw
+    driver: dict[str, Any] = field(default_factory=dict)  # what the stand-in sent and saw, its clock's slips
     mqtt: dict[str, Any] = field(default_factory=dict)
     wall_s: float = 0.0
 
@@ -320,15 +324,19 @@ def run_soak(plan: SoakPlan, work: Path, mqtt_port: int | None = None, progress:
     per_sample = round(plan.sample_every_s / TICK_S)
     per_encounter = round(plan.encounter_every_s / TICK_S)
     wall_tick = TICK_S / plan.speedup
+    slips: list[float] = []
     bar = tqdm(total=ticks, desc=f"soak, {plan.hours:g} h at {plan.speedup:g}x", unit="tick", disable=not progress,
                mininterval=2.0)  # fmt: skip
     try:
         time.sleep(1.5)  # the daemon's start-up (a HEARTBEAT before its socket is bound is lost, and sent again)
         t0 = time.perf_counter()
         for tick in range(ticks):
-            lag = t0 + tick * wall_tick - time.perf_counter()
-            if lag > 0:
-                time.sleep(lag)
+            ahead = t0 + tick * wall_tick - time.perf_counter()
+            if ahead > 0:
+                time.sleep(ahead)
+            elif ahead < -SLIP_S:  # this process was held up (the machine): the clock slips, never rushes
+                t0 -= ahead
+                slips.append(round(-ahead, 3))
             own.receive()
             own.step(TICK_S)
             own.telemetry(tick)
@@ -354,7 +362,8 @@ def run_soak(plan: SoakPlan, work: Path, mqtt_port: int | None = None, progress:
             sub.close()
     result.final = json.loads((logs / "stats.json").read_text())
     result.driver = {**own.counts, "tracks_born": churn.born, "tracks_retired": churn.retired,
-                     "encounters": churn.encounters}  # fmt: skip
+                     "encounters": churn.encounters, "slips": len(slips), "slipped_s": round(sum(slips), 3),
+                     "longest_slip_s": max(slips, default=0.0)}  # fmt: skip
     if sub is not None:
         result.mqtt = judge_mqtt(sub.received)
     return result
