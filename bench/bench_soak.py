@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common import machine
 from tests.mqtt_broker import broker
-from tests.soak import SoakPlan, findings, plot, run_soak
+from tests.soak import SoakPlan, findings, plot, run_soak, unexpected_drops
 
 
 def main() -> int:
@@ -51,6 +51,7 @@ def main() -> int:
     print(f"  commands: {r.driver['guided']} GUIDED, {r.driver['auto']} AUTO; {f['commands']}")
     print(f"  tracks: {json.dumps({k: v for k, v in f['track_inputs'].items() if v})}; live at the end "
           f"{s[-1]['status']['counters']['tracks_live']}")  # fmt: skip
+    print(f"  other drops after the warm-up, per sample (a stall of the machine, or a drift): {unexpected_drops(r)}")
     print(f"  link: {f['link']}; codec errors {f['codec']}")
     print(f"  MQTT: {r.mqtt['events']} events, last seq {r.mqtt['last_seq']}, {r.mqtt['n_missing']} missing, "
           f"{r.mqtt['duplicates']} duplicates; outbox pending at most "

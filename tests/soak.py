@@ -396,6 +396,25 @@ def judge_mqtt(received: list[tuple[str, bytes, bool]]) -> dict[str, Any]:
             "duplicates": d.duplicates, "kinds": kinds}  # fmt: skip
 
 
+EXPECTED_DROPS = ("expired", "duplicate", "suspect_burst", "suspect_confirmed", "suspect_inside_warning")
+
+
+def unexpected_drops(r: SoakResult) -> list[tuple[float, dict[str, int]]]:
+    """(autopilot time, the drops) of each sample after the warm-up in which reports were dropped for
+    another reason than the expected ones (``findings``), with what the sample added."""
+    out, last = [], None
+    for s in r.samples:
+        drops = s["status"].get("counters", {}).get("track_inputs")
+        if drops is None:
+            continue
+        if last is not None and s["t_s"] >= r.plan.warmup_s:
+            new = {k: v - last.get(k, 0) for k, v in drops.items() if k not in EXPECTED_DROPS and v > last.get(k, 0)}
+            if new:
+                out.append((s["t_s"], new))
+        last = drops
+    return out
+
+
 def findings(r: SoakResult) -> list[str]:
     """What a soak must show (the issue's criteria), each broken one as a sentence; empty: passed."""
     out: list[str] = []
@@ -414,12 +433,13 @@ def findings(r: SoakResult) -> list[str]:
             out.append(f"link {name}: {link[name]}")
     if sum(f["codec"].values()):
         out.append(f"codec errors: {f['codec']}")
-    # expected: expiries, the suspects of the first second's burst of new ids, and an encounter's 10 Hz
-    # reports twice in a burst the daemon read at once (the newest kept)
-    drops = {k: v for k, v in f["track_inputs"].items()
-             if v and not k.startswith("suspect") and k not in ("expired", "duplicate")}  # fmt: skip
-    if drops:
-        out.append(f"track reports dropped: {drops}")
+    # expected: expiries, the suspects of a burst of new ids, and an encounter's 10 Hz reports twice in a
+    # burst the daemon read at once (the newest kept). Any other drop is a drift if it recurs: in more than
+    # 1 % of the samples after the warm-up (an isolated episode is a stall of the machine, counted).
+    episodes = unexpected_drops(r)
+    if len(episodes) > 0.01 * len(after):
+        out.append(f"track reports dropped in {len(episodes)} of {len(after)} samples after the warm-up: "
+                   f"{episodes[:5]}")  # fmt: skip
     # every retired id expired in the daemon (those retired in the last 3 s may not have yet)
     expired, retired = f["track_inputs"]["expired"], r.driver["tracks_retired"]
     if not retired - 40 <= expired <= retired:

@@ -72,13 +72,15 @@ class Outbox:
     def _compact(self) -> None:
         assert self.path is not None
         tmp = self.path.with_suffix(".tmp")
-        lines = [json.dumps({"seq": e.seq, "topic": e.topic, "payload": e.payload.decode(), "retain": e.retain,
-                             "delivered": True}) for e in self.history]  # fmt: skip
-        lines += [json.dumps({"seq": e.seq, "topic": e.topic, "payload": e.payload.decode(), "retain": e.retain})
-                  for e in self.pending]  # fmt: skip
-        if not self.pending:
-            lines.append(json.dumps({"ack": self.next_seq - 1}))  # keeps the sequence across restarts
-        tmp.write_text("".join(line + "\n" for line in lines))
+        with tmp.open("w") as fh:  # a line at a time: the whole history as one string would be a peak of memory
+            for e in self.history:
+                fh.write(json.dumps({"seq": e.seq, "topic": e.topic, "payload": e.payload.decode(), "retain": e.retain,
+                                     "delivered": True}) + "\n")  # fmt: skip
+            for e in self.pending:
+                fh.write(json.dumps({"seq": e.seq, "topic": e.topic, "payload": e.payload.decode(),
+                                     "retain": e.retain}) + "\n")  # fmt: skip
+            if not self.pending:
+                fh.write(json.dumps({"ack": self.next_seq - 1}) + "\n")  # keeps the sequence across restarts
         os.replace(tmp, self.path)
 
     def _write(self, record: dict) -> None:
