@@ -259,6 +259,7 @@ class Daemon:
             "outbox_pending": len(self.mqtt.outbox.pending) if self.mqtt else 0,
             "outbox_history": len(self.mqtt.outbox.history) if self.mqtt else 0,
             "link_losses": self.watch.losses,
+            "tlog": {"frames": self.tlog.frames, **self.tlog.stats} if self.tlog is not None else {},
         }
 
     def _signing_counts(self) -> dict[str, Any]:
@@ -271,10 +272,21 @@ class Daemon:
         (In lockstep all of this runs in ``step`` on sim time, so that a loaded machine cannot change a run.)"""
         started = time.monotonic()
         said_waiting = False
+        status_write: asyncio.Future[None] | None = None
         while True:
             await asyncio.sleep(1.0)
             if self.status_file is not None:
-                write_status(self.status_file, self.status())
+                # In a thread: a rename over the old file waits for the disk (ext4 writes the new one out
+                # first), and a disk busy with another process's writes held the loop for a second
+                if status_write is not None and status_write.done() and status_write.exception() is not None:
+                    self.stats["status_file_errors"] += 1
+                    if self.stats["status_file_errors"] == 1:
+                        _log.error("--status-file %s: %s", self.status_file, status_write.exception())
+                if status_write is None or status_write.done():
+                    status_write = asyncio.ensure_future(asyncio.to_thread(write_status, self.status_file,
+                                                                           self.status()))  # fmt: skip
+                else:
+                    self.stats["status_file_busy"] += 1
             if self.lockstep:
                 continue
             if self.handler is None and not said_waiting and time.monotonic() - started >= NO_AUTOPILOT_SAY_S:
