@@ -243,6 +243,8 @@ class Churn:
         self.born += k
 
     def start_encounter(self, own: StandIn) -> None:
+        if self.encounter is not None:  # the last one's id is no longer reported: retired
+            self.retired += 1
         speed = math.hypot(own.ve, own.vn) or CRUISE_M_S
         ux, uy = own.ve / speed, own.vn / speed
         ahead, side = ENCOUNTER_AHEAD_M, ENCOUNTER_SIDE_M
