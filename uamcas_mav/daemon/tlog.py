@@ -2,10 +2,10 @@
 frame prefixed by its wall-clock time, microseconds since the epoch, big-endian uint64.
 
 Written by a thread of its own: the event loop only appends to a buffer. A 1,000-track sensor fills
-about 60 kB a second, and a write on a busy disk (the kernel throttling a process that dirties pages)
-blocked the daemon's loop for most of a second in the soak (docs/security.md): its track reports went
-stale. A buffer over ``MAX_BUFFER`` bytes (a disk that cannot keep up) drops frames, counted; a write
-that fails (a full disk) is counted and logged once, and the daemon flies on.
+about 60 kB a second, and on a disk another process fills, the kernel holds any process that dirties
+pages: a write from the loop would hold the daemon's decisions with it (the soak with a disk filled
+beside it, docs/security.md). A buffer over ``MAX_BUFFER`` bytes (a disk that cannot keep up) drops
+frames, counted; a write that fails (a full disk) is counted and logged once, and the daemon flies on.
 """
 
 from __future__ import annotations
