@@ -47,7 +47,7 @@ sys.path.insert(0, str(ROOT))
 from bench.common import Deadline, machine  # noqa: E402
 from uamcas_mav.islands import load_islands  # noqa: E402
 from uamcas_mav.mavlink.codec import Codec  # noqa: E402
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop  # noqa: E402
+from uamcas_mav.tools.processes import free_udp_port, kernel_drops, rss_mb, start_uamcas, stop  # noqa: E402
 
 M = mavlink
 DATA = ROOT / "uamcas_mav/data"
@@ -137,13 +137,6 @@ def fast_islands(tmp: Path) -> Path:
 def cpu_s(pid: int) -> float:
     f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()  # noqa: SIM115
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def rss_mb(pid: int) -> float:
-    for line in open(f"/proc/{pid}/status"):  # noqa: SIM115
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return math.nan
 
 
 def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
@@ -246,14 +239,6 @@ def spread(frames: list[bytes], over_s: float, send) -> None:
         wait = t0 + over_s * (k + n) / len(frames) - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
-
-
-def kernel_drops(port: int) -> int:
-    for line in open("/proc/net/udp").read().splitlines()[1:]:  # noqa: SIM115
-        f = line.split()
-        if f[1].endswith(f":{port:04X}"):
-            return int(f[-1])
-    return 0
 
 
 def ingest_rate(ap: FakeAutopilot, pid: int, port: int) -> dict:

@@ -41,7 +41,7 @@ from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mqtt.subscriber import Dedupe
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.tools.processes import free_udp_port, kernel_drops, rss_mb, start_uamcas, stop
 
 M = mavlink
 VEHICLE = "soak"
@@ -283,23 +283,6 @@ class Churn:
         batch = TrackBatch.of_fields(ids, fields, None)
         blob, ends = ADSB_BATCH.encode(adsb_payloads(batch, self.frame), self.sensor.mav)
         return list(datagrams(blob, ends))
-
-
-def rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    return math.nan
-
-
-def kernel_drops(port: int) -> int:
-    with open("/proc/net/udp") as fh:
-        for line in fh.read().splitlines()[1:]:
-            f = line.split()
-            if f[1].endswith(f":{port:04X}"):
-                return int(f[-1])
-    return 0
 
 
 def run_soak(plan: SoakPlan, work: Path, mqtt_port: int | None = None, progress: bool = True) -> SoakResult:

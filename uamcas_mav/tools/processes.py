@@ -6,6 +6,7 @@ test never leaves one behind and never depends on a service the machine happens 
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -37,3 +38,22 @@ def stop(proc: subprocess.Popen) -> None:
         except subprocess.TimeoutExpired:
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def rss_mb(pid: int) -> float:
+    """A process's resident memory (VmRSS), MB: what a bench or a soak watches grow."""
+    with open(f"/proc/{pid}/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return math.nan
+
+
+def kernel_drops(port: int) -> int:
+    """Datagrams the kernel dropped on the UDP socket bound to ``port`` (its receive buffer full)."""
+    with open("/proc/net/udp") as fh:
+        for line in fh.read().splitlines()[1:]:
+            f = line.split()
+            if f[1].endswith(f":{port:04X}"):
+                return int(f[-1])
+    return 0
