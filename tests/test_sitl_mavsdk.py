@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 
 import pytest
@@ -81,7 +82,8 @@ async def wait_for(get, cond, timeout_s: float, what: str):
 class Positions:
     """Every position MAVSDK reports, recorded by a subscription in the background: a check on the
     flight reads what the vehicle did, not what the test happened to be awake for (a busy CI worker
-    once read its 'climbing' sample 9 s of wall time late, 2.8 km along the route)."""
+    once read its 'climbing' sample 9 s of wall time late, 2.8 km along the route). What MAVSDK's socket
+    lost while the process was held up is lost all the same: the climb is judged on the SITL's truth."""
 
     def __init__(self, tel: TelemetryAsync) -> None:
         self.samples: list = []
@@ -110,8 +112,9 @@ class Positions:
 
 @pytest.mark.slow(wall_s=28)
 @pytest.mark.asyncio
-async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
+async def test_mavsdk_mission_flight_goto_and_hold(islands, tmp_path) -> None:
     port = free_udp_port()
+    truth = tmp_path / "truth.jsonl"
     route = islands.geography.routes["route1"]
     v1 = islands.geography.vertiports["V1"]
     with sitl_process(
@@ -125,6 +128,8 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
         "cas",
         "--speedup",
         "10",
+        "--truth",
+        str(truth),
     ) as proc:
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(config) as sdk:
@@ -148,10 +153,11 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             track = Positions(tel)
             await action.arm()
             await mission.start_mission()
-            # Vertical take-off to 1,000 ft above V1 ...
-            climbing = await track.first(lambda p: p.relative_altitude_m > 250.0, 60, "climb")
-            assert geodesic_distance_m(v1.lat_deg, v1.lon_deg, climbing.latitude_deg, climbing.longitude_deg) < 5.0
-            await track.first(lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 60, "climb to 1,000 ft")
+            # Vertical take-off to 1,000 ft above V1 (judged on the SITL's truth below) ...
+            at_cruise = await track.first(lambda p: p.relative_altitude_m > CRUISE_M - 1.0, 60, "climb to 1,000 ft")
+            climb = track.samples[: track.samples.index(at_cruise)]
+            off = [geodesic_distance_m(v1.lat_deg, v1.lon_deg, p.latitude_deg, p.longitude_deg) for p in climb]
+            assert max(off, default=0.0) < 5.0  # what MAVSDK saw of the climb agrees
             # ... then along the first leg of the route.
             moved = await track.first(
                 lambda p: geodesic_distance_m(v1.lat_deg, v1.lon_deg, p.latitude_deg, p.longitude_deg) > 2000.0,
@@ -184,3 +190,11 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands) -> None:
             assert await tel.flight_mode() == FlightMode.HOLD
             track.stop()
         assert proc.poll() is None
+    # What the vehicle did, whatever MAVSDK's socket lost while the test's process was held up (CI once
+    # recorded no sample between 250 m and the first 2.8 km along the route): straight up over V1.
+    x0, y0, z0 = islands.geography.frame.point_to_local(v1.lat_deg, v1.lon_deg, v1.elevation_amsl_m)
+    own = [json.loads(line)["own"] for line in truth.read_text().splitlines()]
+    top = next(k for k, (_, _, z) in enumerate(own) if z - z0 > CRUISE_M - 1.0)
+    rising = [(x, y, z) for x, y, z in own[:top] if z - z0 > 1.0]
+    assert rising[0][2] - z0 < 10.0 and len(rising) > 50  # the whole climb was sampled
+    assert max(math.hypot(x - x0, y - y0) for x, y, _ in rising) < 5.0
