@@ -232,6 +232,12 @@ class Autopilot:
         if number not in self.modes.modes or number in self.deny_modes:
             self.stats["mode_denied"] += 1
             return M.MAV_RESULT_DENIED, []
+        if number == self.mode and not self.landed:
+            # ArduCopter's set_mode: the mode it is in is accepted and changes nothing (no restart of the
+            # mission, no new hold). A client that re-sends DO_SET_MODE when its ACK is late (MAVSDK does)
+            # must not re-plan a take-off that has begun.
+            self.stats["mode_unchanged"] += 1
+            return M.MAV_RESULT_ACCEPTED, []
         self.mode = number
         b = self.behaviour
         v = self.vehicle
@@ -360,7 +366,9 @@ class Autopilot:
         self._route_items = []
         alt = None
         land = False
-        for item in self.mission.items[max(self.mission.current, 1) :]:  # item 0 is home, never flown
+        to_fly = self.mission.items[max(self.mission.current, 1) :]  # item 0 is home, never flown
+        takeoff_first = bool(to_fly) and to_fly[0].command in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_VTOL_TAKEOFF)
+        for item in to_fly:
             if item.command in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_VTOL_TAKEOFF):
                 alt = item.alt_m if alt is None else alt
             elif item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_VTOL_LAND):
@@ -383,8 +391,8 @@ class Autopilot:
             alt if alt is not None else self.islands.geography.cruise_altitude_m,
             self._ground_z(*end) if land else math.nan,
         )
-        if self.landed:
-            v.depart(self.now_s)
+        if self.landed or (takeoff_first and v.s.z_m < v.cruise_alt_m - 0.01):
+            v.depart(self.now_s)  # in the air too: a take-off item climbs straight up from where it is (ArduCopter)
         else:
             v.resume()
             v.target_alt_m = v.cruise_alt_m

@@ -33,7 +33,8 @@ SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
 
 @dataclass
 class LinkFaults:
-    """What a bad radio does to datagrams, each direction alike, drawn from one seeded generator."""
+    """What a bad radio does to datagrams, each direction alike, each drawn from its own seeded generator
+    (the faults one way are then the same whatever the timing that interleaves the two ways)."""
 
     drop: float = 0.0  # the share lost
     duplicate: float = 0.0  # the share sent twice
@@ -60,9 +61,8 @@ class UdpProxy:
         self.from_daemon: list[Any] = []
         self.forwarded = 0  # datagrams sent to the daemon by the proxy's thread
         self.injected = 0  # ... by inject (the test's thread: two counters, no lost update)
-        self.faults = faults
         self.fault_counts: Counter[str] = Counter()
-        self._rng = random.Random(faults.seed if faults else 0)
+        self.faults = faults
         self._held: dict[str, bytes | None] = {"to": None, "from": None}
         self._raw: dict[str, list[bytes]] = {"to": [], "from": []}  # every datagram, both ways
         self._codec = Codec(255, 0)
@@ -70,6 +70,17 @@ class UdpProxy:
         self._lock = threading.Lock()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
+
+    @property
+    def faults(self) -> LinkFaults | None:
+        return self._faults
+
+    @faults.setter
+    def faults(self, faults: LinkFaults | None) -> None:
+        """Set before or during a flight: the generators start from the faults' seed either way."""
+        self._faults = faults
+        seed = faults.seed if faults else 0
+        self._rng = {way: random.Random(f"{seed}:{way}") for way in ("to", "from")}
 
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
@@ -99,7 +110,7 @@ class UdpProxy:
         out = [data]
         f = self.faults
         if f is not None:
-            rng = self._rng
+            rng = self._rng[way]
             if rng.random() < f.drop:
                 self.fault_counts[f"dropped_{way}"] += 1
                 out = []

@@ -334,7 +334,8 @@ def test_a_lossy_link_cut_ten_times_still_avoids_and_mqtt_loses_nothing(tmp_path
     assert len(cuts) == 10 and all(1.0 <= c <= 5.0 for c in cuts)
     total = proxy.forwarded + sum(v for k, v in proxy.fault_counts.items() if k.startswith("dropped"))
     assert proxy.fault_counts["dropped_to"] > 0.15 * total * 0.5, proxy.fault_counts  # the faults were there
-    assert proxy.fault_counts["duplicated_from"] > 0 and proxy.fault_counts["reordered_from"] > 0
+    faults_from = (proxy.fault_counts["duplicated_from"], proxy.fault_counts["reordered_from"])
+    assert min(faults_from) > 0, proxy.fault_counts
     done = executed(logs)
     ev = events(logs)
     failed = [e for e in ev if e.get("status") == "failed"]

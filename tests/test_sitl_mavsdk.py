@@ -82,8 +82,8 @@ async def wait_for(get, cond, timeout_s: float, what: str):
 class Positions:
     """Every position MAVSDK reports, recorded by a subscription in the background: a check on the
     flight reads what the vehicle did, not what the test happened to be awake for (a busy CI worker
-    once read its 'climbing' sample 9 s of wall time late, 2.8 km along the route). What MAVSDK's socket
-    lost while the process was held up is lost all the same: the climb is judged on the SITL's truth."""
+    once read its 'climbing' sample 9 s of wall time late). What MAVSDK's socket loses while the process
+    is held up is lost all the same: the climb is judged on the SITL's truth too."""
 
     def __init__(self, tel: TelemetryAsync) -> None:
         self.samples: list = []
@@ -190,8 +190,10 @@ async def test_mavsdk_mission_flight_goto_and_hold(islands, tmp_path) -> None:
             assert await tel.flight_mode() == FlightMode.HOLD
             track.stop()
         assert proc.poll() is None
-    # What the vehicle did, whatever MAVSDK's socket lost while the test's process was held up (CI once
-    # recorded no sample between 250 m and the first 2.8 km along the route): straight up over V1.
+    # What the vehicle did, whatever MAVSDK saw of it: straight up over V1. (On a busy CI machine the
+    # SITL flew the route climbing, 2.8-3.5 km along it below 1,000 ft: a DO_SET_MODE AUTO repeated in
+    # the climb, as MAVSDK's command sender repeats one whose ACK is late, re-planned the mission in the
+    # air; tests/test_sim_autopilot.py.)
     x0, y0, z0 = islands.geography.frame.point_to_local(v1.lat_deg, v1.lon_deg, v1.elevation_amsl_m)
     own = [json.loads(line)["own"] for line in truth.read_text().splitlines()]
     top = next(k for k, (_, _, z) in enumerate(own) if z - z0 > CRUISE_M - 1.0)
