@@ -155,16 +155,17 @@ def hostile(proxy: UdpProxy) -> dict[str, int]:
     return sent
 
 
-def impostor(daemon_port: int, n: int = 20) -> None:
-    """Another address claiming to be the autopilot (1:1, ArduPilot) with a position of its own."""
+def impostor(daemon_port: int, n: int = 20, position: bool = True) -> None:
+    """Another address claiming to be the autopilot (1:1, ArduPilot), with a position of its own."""
     fake = Codec(1, 1)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for k in range(n):
             s.sendto(fake.encode(fake.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                                            M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4)),
                      ("127.0.0.1", daemon_port))  # fmt: skip
-            s.sendto(fake.encode(fake.mav.global_position_int_encode(k, 480000000, 110000000, 0, 0, 0, 0, 0, 0)),
-                     ("127.0.0.1", daemon_port))  # fmt: skip
+            if position:
+                s.sendto(fake.encode(fake.mav.global_position_int_encode(k, 480000000, 110000000, 0, 0, 0, 0, 0, 0)),
+                         ("127.0.0.1", daemon_port))  # fmt: skip
             time.sleep(0.02)
 
 
@@ -176,12 +177,16 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
         wait_for(lambda: commands(proxy, M.MAV_CMD_MISSION_START), 30, "the mission start")
         sent.update(hostile(proxy))
         impostor(proxy.daemon_addr[1])
+        time.sleep(1.2)  # the next second's 20 looks at other addresses' datagrams
+        for _ in range(12):  # a spoofer changing its source port: a few alerts a minute, the rest counted
+            impostor(proxy.daemon_addr[1], 1, position=False)
 
     _, logs = fly(tmp_path, during=attack)
     s = stats(logs)
     # Another address claiming the autopilot's ids: one alert, no takeover; a gimbal's position ignored.
     impostors = [e for e in events(logs) if e["action"] == "impostor"]
-    assert len(impostors) == 1 and "another HEARTBEAT as the autopilot 1:1 from 127.0.0.1:" in impostors[0]["detail"]
+    assert len(impostors) == 3 and "another HEARTBEAT as the autopilot 1:1 from 127.0.0.1:" in impostors[0]["detail"]
+    assert s["daemon"]["impostor_alerts_held"] == 10, s["daemon"]  # 13 addresses, 3 alerts a minute
     assert s["daemon"]["impostor_heartbeats"] >= 1 and s["link"]["foreign_peer"] >= 40, (s["daemon"], s["link"])
     assert s["daemon"]["own_state_other_component"] == sent.pop("other_component")
     done = executed(logs)

@@ -62,6 +62,7 @@ COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE
 MASTER_LINK_ID, TRAFFIC_LINK_ID = 0, 1  # the signature's link ids of the daemon's two links
 FOREIGN_LOOKS_PER_S = 20  # datagrams from other addresses looked into a second, for the impostor alert
 IMPOSTOR_REPEAT_S = 60.0  # one alert an address a minute
+IMPOSTOR_ALERTS_PER_MIN = 3  # and a few a minute in all: a spoofer changing source ports floods nobody
 _log = logging.getLogger("uamcas.daemon")
 SEVERITY = {
     AlertLevel.INFO: M.MAV_SEVERITY_INFO,
@@ -157,7 +158,9 @@ class Daemon:
         self.traffic_codec: Codec | None = None
         self._foreign_codec = Codec(1, COMPONENT)  # decodes what other addresses send, for the alert only
         self._foreign_window_s, self._foreign_looks = -math.inf, 0
-        self._impostors: dict[str, float] = {}  # address -> when it was last reported
+        self._impostors: dict[str, float] = {}  # address -> when it was last seen (pruned after a minute)
+        self._impostor_alerts: list[float] = []  # when the alerts of the last minute went out
+        self._impostors_held = 0  # addresses seen since the last alert and not alerted on
         self._outbox: list[Any] = []
         self._lockstep_t_s = 0.0
         self._limits_checked = False
@@ -322,8 +325,22 @@ class Daemon:
                 who = f"{addr[0]}:{addr[1]}"
                 if now - self._impostors.get(who, -math.inf) < IMPOSTOR_REPEAT_S:
                     continue
+                if len(self._impostors) >= 64:  # bounded: at most FOREIGN_LOOKS_PER_S new ones a second
+                    self._impostors = {a: t for a, t in self._impostors.items() if now - t < IMPOSTOR_REPEAT_S}
                 self._impostors[who] = now
+                self._impostor_alerts = [t for t in self._impostor_alerts if now - t < 60.0]
+                if len(self._impostor_alerts) >= IMPOSTOR_ALERTS_PER_MIN:
+                    self.stats["impostor_alerts_held"] += 1
+                    if self._impostors_held == 0:
+                        _log.warning("impostor HEARTBEATs from more addresses: alerts held (at most %d a minute, "
+                                     "counted in impostor_alerts_held)", IMPOSTOR_ALERTS_PER_MIN)  # fmt: skip
+                    self._impostors_held += 1
+                    continue
+                self._impostor_alerts.append(now)
+                held, self._impostors_held = self._impostors_held, 0
                 text = f"another HEARTBEAT as the autopilot {self.autopilot_system}:1 from {who}: ignored"
+                if held:
+                    text += f" ({held} other address(es) since the last alert)"
                 _log.warning("%s (the autopilot is %s)", text, self.link.peer if self.link is not None else "?")
                 self._event(self._now(), self.engine.phase.value, "impostor", None, text)
                 self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
