@@ -8,6 +8,7 @@ import math
 import os
 import tty
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -18,7 +19,7 @@ from uamcas_mav.core.outputs import DivertTo, Hover, ResumeRoute, TurnTo
 from uamcas_mav.daemon.app import Daemon
 from uamcas_mav.daemon.authority import STALE_HEARTBEATS, Authority
 from uamcas_mav.daemon.confirm import MAX_ATTEMPTS, CommandTracker
-from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.daemon.inputs import FEW_REPORTS, OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.stacks import ArduPilotHandler, Px4Handler, handler_for
 from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD, px4_mode
@@ -298,3 +299,29 @@ def test_the_autopilot_clock_takes_a_reboot_but_not_a_forged_jump() -> None:
     assert c.observe(3.0, wall_s=5.0) == "implausible"  # a genuine reboot's first stamp ...
     assert c.observe(3.2, wall_s=5.2) == "rebooted" and c.t_s == 3.2 and c.reboots == 1  # ... and its second
     assert c.observe(4.0, wall_s=6.0) == "ok" and c.t_s == 4.0
+
+
+_report = st.tuples(
+    st.integers(0, 2**24 - 1),  # ICAO address
+    st.floats(-1e6, 1e6, allow_nan=False),  # observed at (s)
+    st.integers(-900_000_000, 900_000_000),  # lat, 1e-7 deg
+    st.integers(-1_800_000_000, 1_800_000_000),  # lon
+    st.integers(-1_000_000, 20_000_000),  # altitude, mm
+    st.integers(0, 65535),  # cm/s
+    st.integers(0, 36000),  # heading, cdeg
+    st.integers(-32768, 32767),  # cm/s
+    st.integers(0, 2),  # class code
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_report, min_size=1, max_size=FEW_REPORTS))
+def test_a_few_reports_convert_bit_for_bit_as_a_batch_does(islands, rows) -> None:
+    """The point-by-point conversion of a burst's few reports gives the batch conversion's numbers exactly
+    (the engine's decisions must not depend on how many reports a burst happened to hold)."""
+    c = TrackCollector(islands.geography.frame)
+    ids_few, few = c.fields_of_few(rows)
+    ids_many, many = c.fields_of_many(rows)
+    assert np.array_equal(ids_few, ids_many) and ids_few.dtype == ids_many.dtype
+    assert few.shape == many.shape and few.flags.c_contiguous
+    assert np.array_equal(few, many, equal_nan=True), np.argwhere(few != many)

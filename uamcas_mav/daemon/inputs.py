@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.inputs import FIELDS, OwnState, TrackBatch
@@ -30,6 +31,7 @@ CLASS_OF_PREFIX = {"DRN": 1, "BRD": 2, "UNK": 0}
 _FROM = {"autopilot": "from_autopilot", "traffic": "from_traffic"}  # the counters' keys, built once
 AIRBORNE_HEIGHT_M = 5.0  # above the nearest vertiport's ground
 AIRBORNE_VS_M_S = 1.0
+FEW_REPORTS = 8  # a batch of at most this many is converted point by point (TrackCollector.take)
 
 
 def class_code(msg: Any) -> int:
@@ -168,8 +170,12 @@ class TrackCollector:
     def take(self) -> TrackBatch:
         if not self._rows:
             return TrackBatch.empty()
-        a = np.array(self._rows, float).T  # one row per field, in the order of add()
-        self._rows = []
+        rows, self._rows = self._rows, []
+        ids, fields = (self.fields_of_few if len(rows) <= FEW_REPORTS else self.fields_of_many)(rows)
+        return TrackBatch.of_fields(ids, fields, None)
+
+    def fields_of_many(self, rows: list[tuple[float, ...]]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        a = np.array(rows, float).T  # one row per field, in the order of add()
         fields = np.empty((len(FIELDS), a.shape[1]))
         fields[0] = a[1]
         fields[1], fields[2], fields[3] = self.frame.to_local(a[2] * 1e-7, a[3] * 1e-7, a[4] / 1000.0)
@@ -177,4 +183,15 @@ class TrackCollector:
         fields[5] = np.radians(a[6] / 100.0)
         fields[6] = a[7] / 100.0
         fields[7] = a[8]  # class codes came as integers (class_code): nothing for of() to check
-        return TrackBatch.of_fields(a[0].astype(np.int64), fields, None)
+        return a[0].astype(np.int64), fields
+
+    def fields_of_few(self, rows: list[tuple[float, ...]]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """``fields_of_many``'s numbers, bit for bit (tests/test_daemon_parts.py), in plain floats: the
+        daemon steps per burst, and a burst's one or two reports cost a few numpy calls less this way
+        (an encounter's first report among them: the decision's latency)."""
+        to_local = self.frame.point_to_local
+        cols = []
+        for _, t, lat, lon, alt, hv, hd, vv, cc in rows:
+            x, y, z = to_local(lat * 1e-7, lon * 1e-7, alt / 1000.0)
+            cols.append((t, x, y, z, hv / 100.0, math.radians(hd / 100.0), vv / 100.0, cc))
+        return np.array([r[0] for r in rows], np.int64), np.array(cols, float).T.copy()
