@@ -110,3 +110,56 @@ def _taken(steps) -> int:
         if math.dist((x, y), last) <= DRONE_FASTEST * (t - last_t) + TR.jump_slack_m:
             last_t, last, n = t, (x, y), n + 1
     return n
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.integers(2, 30),  # tracks in the table
+    st.lists(
+        st.tuples(
+            st.integers(0, 29),  # which track
+            st.floats(-0.2, 0.5),  # report time after the table's (some older: out of order)
+            st.floats(-3_000.0, 3_000.0),  # east offset (some beyond reach: a jump)
+            st.floats(0.0, 40.0),  # speed
+            st.floats(0.0, 2 * math.pi),  # course
+            st.sampled_from([DRONE.code, BIRD.code]),
+        ),
+        min_size=1,
+        max_size=6,
+        unique_by=lambda r: r[0],
+    ),
+    st.floats(0.0, 6.0),  # when the table's tracks were first seen, before now: some inside DETECT (votes)
+)
+def test_a_few_reports_merge_as_the_general_merge_does(n, reports, age) -> None:
+    """``_merge_few`` (a burst's few reports of known tracks, in plain floats) leaves the table exactly as
+    ``_merge`` does: positions, times, velocities, class votes and counters, bit for bit; a report of a new
+    track leaves it to ``_merge``."""
+    reports = sorted((r for r in reports if r[0] < n), key=lambda r: r[0])
+    if not reports:
+        return
+    ids = np.arange(1, n + 1) * 10
+    now = age + 1.0
+
+    def table() -> TrackTable:
+        t = TrackTable(ISLANDS.intruders)
+        t.ingest(report(ids, age, np.arange(n) * 100.0), age)  # first seen at age ...
+        t.ingest(report(ids, age + 0.5, np.arange(n) * 100.0 + 1.0), age + 0.5)  # ... and once since
+        return t
+
+    rows = [r[0] for r in reports]
+    batch = TrackBatch.of(
+        ids[rows], [age + 0.5 + r[1] for r in reports], [k * 100.0 + r[2] for k, r in zip(rows, reports, strict=True)],
+        0.0, 300.0, [r[3] for r in reports], [r[4] for r in reports], 0.0, np.array([r[5] for r in reports]),
+    )  # fmt: skip
+    few, general = table(), table()
+    assert few._merge_few(batch, now) is True
+    general._merge(batch, np.arange(len(rows)), now)
+    for name in ("track_id", "t_obs", "first_seen", "pos3", "vel3", "votes", "confirm_at"):
+        assert np.array_equal(getattr(few, name), getattr(general, name)), name
+    assert few.drops == general.drops and few.synced_at == general.synced_at
+
+    unknown = TrackBatch.of([ids[-1] + 5], now, 0.0, 0.0, 300.0, 10.0, 0.0, 0.0, DRONE.code)
+    t = table()
+    before = (t.t_obs.copy(), t.pos3.copy(), dict(t.drops))
+    assert t._merge_few(unknown, now) is False
+    assert np.array_equal(t.t_obs, before[0]) and np.array_equal(t.pos3, before[1]) and t.drops == before[2]

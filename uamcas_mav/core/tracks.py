@@ -49,6 +49,7 @@ DROP_REASONS = (
     "suspect_confirmed",  # suspects still reported, plausibly, when their confirmation time came
 )
 _FUTURE_TOLERANCE_S = 1e-6
+FEW_REPORTS = 4  # a batch of at most this many known tracks is merged in plain floats (_merge_few)
 _BIG = 1e12  # finite bound for unbounded fields, so that +-inf fails the range check
 
 
@@ -141,7 +142,9 @@ class TrackTable:
             if rows.size == 0:
                 return
         if rows.shape[0] == n and (n == 1 or bool((ids[1:] > ids[:-1]).all())):
-            self._merge(batch, rows, now_s)  # all valid, ids strictly increasing: no duplicate to resolve
+            # all valid, ids strictly increasing: no duplicate to resolve
+            if n > FEW_REPORTS or not self._merge_few(batch, now_s):
+                self._merge(batch, rows, now_s)
             return
         self._merge(batch, self._newest_per_id(ids, fields[0], rows), now_s)
 
@@ -217,6 +220,49 @@ class TrackTable:
         self.pos3, self.vel3 = self._kinematics(f)
         if self.newest_first_seen >= now_s - self._tracking.detect_window_s:
             self._vote(np.arange(self.size), self._columns(f[7]), now_s, self.first_seen)
+
+    def _merge_few(self, batch: TrackBatch, now_s: float) -> bool:
+        """``_merge`` of a few valid reports with increasing ids, each of a track in the table, in plain
+        floats (the same arithmetic, bit for bit: tests/test_track_gates.py). The daemon steps per burst and
+        most bursts hold one or two reports, where ``_merge``'s ~25 numpy calls cost ~60 us. False, with
+        nothing changed, when a report is of a new track: ``_merge`` does that."""
+        tid, table_n = self.track_id, self.track_id.shape[0]
+        at = []
+        for track in batch.track_id.tolist():
+            i = int(tid.searchsorted(track))
+            if i >= table_n or tid[i] != track:
+                return False
+            at.append(i)
+        f = batch.fields
+        if not self.pos3.flags.writeable:  # views of the last batch (see _update_all): own them first
+            self.t_obs, self.pos3 = self.t_obs.copy(), self.pos3.copy()
+        self.synced_at = None
+        pos, vel = self._kinematics(f)  # numpy's sin and cos, as _merge's
+        reach_v, cols = self._vmax_of(f).tolist(), self._columns(f[7]).tolist()
+        t_new, p_new = f[0].tolist(), pos.T.tolist()
+        t_obs, pos3, slack = self.t_obs, self.pos3, self._jump_slack_m
+        young_after = now_s - self._tracking.detect_window_s
+        voting = self.newest_first_seen >= young_after
+        late = jumped = 0
+        for k, i in enumerate(at):
+            t, last = t_new[k], float(t_obs[i])
+            if not t > last:
+                late += 1
+                continue
+            x, y, z = p_new[k]
+            dx, dy, dz = x - float(pos3[0, i]), y - float(pos3[1, i]), z - float(pos3[2, i])
+            reach = reach_v[k] * (t - last) + slack
+            if dx * dx + dy * dy + dz * dz > reach * reach:
+                jumped += 1  # kept on its last state, as in _merge
+                continue
+            t_obs[i] = t
+            pos3[:, i] = pos[:, k]
+            self.vel3[:, i] = vel[:, k]
+            if voting and self.first_seen[i] >= young_after:
+                self.votes[i, cols[k]] += 1
+        self.count("out_of_order", late)
+        self.count("jump", jumped)
+        return True
 
     def _merge(self, batch: TrackBatch, rows: NDArray[np.int64], now_s: float) -> None:
         self.synced_at = None
