@@ -234,8 +234,8 @@ class Autopilot:
             return M.MAV_RESULT_DENIED, []
         if number == self.mode and not self.landed:
             # ArduCopter's set_mode: the mode it is in is accepted and changes nothing (no restart of the
-            # mission, no new hold). A client that re-sends DO_SET_MODE when its ACK is late (MAVSDK does)
-            # must not re-plan a take-off that has begun.
+            # mission, no new hold). A client that re-sends DO_SET_MODE when its ACK is late (as MAVSDK's
+            # command sender retries) must not re-plan a take-off that has begun.
             self.stats["mode_unchanged"] += 1
             return M.MAV_RESULT_ACCEPTED, []
         self.mode = number

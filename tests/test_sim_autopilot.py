@@ -66,10 +66,10 @@ def current_to_take_off(gcs: Gcs, ap: Autopilot) -> None:
 
 @pytest.mark.parametrize("again", [auto_again, current_to_take_off])
 def test_a_take_off_repeated_in_the_climb_still_climbs_straight_up(islands, again) -> None:
-    """MAVSDK's start_mission is a DO_SET_MODE, which its command sender repeats when the ACK is late (a
-    busy CI machine): the SITL re-planned the mission in the air and flew the route climbing (here ~3 km
-    along it at 1,000 ft; CI's MAVSDK flight saw 2.8-3.5 km below 1,000 ft). ArduCopter ignores a mode it
-    is in, and flies a take-off item straight up from where it is."""
+    """MAVSDK's start_mission is a DO_SET_MODE, and a command whose ACK is late (a busy CI machine) is
+    sent again: the SITL re-planned the mission in the air and flew the route climbing (here ~3 km along
+    it at 1,000 ft; CI's MAVSDK flight saw 2.8-3.5 km below 1,000 ft). ArduCopter ignores a mode it is in
+    (Copter::set_mode) and flies a take-off item straight up from where it is (ModeAuto::takeoff_start)."""
     ap = Autopilot(islands, "multicopter", M.MAVLink(None))
     gcs = Gcs()
     upload_route(gcs, ap, islands.geography.routes["route1"])
