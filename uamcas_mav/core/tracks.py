@@ -221,6 +221,11 @@ class TrackTable:
         if self.newest_first_seen >= now_s - self._tracking.detect_window_s:
             self._vote(np.arange(self.size), self._columns(f[7]), now_s, self.first_seen)
 
+    def _own_views(self) -> None:
+        """Before writing rows: the times and positions may be views of the last batch (see _update_all)."""
+        if not self.pos3.flags.writeable:
+            self.t_obs, self.pos3 = self.t_obs.copy(), self.pos3.copy()
+
     def _merge_few(self, batch: TrackBatch, now_s: float) -> bool:
         """``_merge`` of a few valid reports with increasing ids, each of a track in the table, in plain
         floats (the same arithmetic, bit for bit: tests/test_track_gates.py). The daemon steps per burst and
@@ -234,8 +239,7 @@ class TrackTable:
                 return False
             at.append(i)
         f = batch.fields
-        if not self.pos3.flags.writeable:  # views of the last batch (see _update_all): own them first
-            self.t_obs, self.pos3 = self.t_obs.copy(), self.pos3.copy()
+        self._own_views()
         self.synced_at = None
         pos, vel = self._kinematics(f)  # numpy's sin and cos, as _merge's
         reach_v, cols = self._vmax_of(f).tolist(), self._columns(f[7]).tolist()
@@ -268,8 +272,7 @@ class TrackTable:
         self.synced_at = None
         f = batch.fields[:, rows]
         ids, t, cols = batch.track_id[rows], f[0], self._columns(f[7])
-        if not self.pos3.flags.writeable:  # views of the last batch (see _update_all): own them first
-            self.t_obs, self.pos3 = self.t_obs.copy(), self.pos3.copy()
+        self._own_views()
         pos, vel = self._kinematics(f)
         n = self.size
         idx = np.searchsorted(self.track_id, ids)

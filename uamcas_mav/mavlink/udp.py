@@ -26,6 +26,18 @@ MAX_BURST = 500  # datagrams per wake-up: bounds how old the first of a burst is
 MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: within a path MTU of 1,500
 
 
+def port_kernel_drops(port: int) -> int | None:
+    """Datagrams the kernel dropped on the UDP socket bound to ``port`` (its receive buffer full), from
+    /proc/net/udp; None where that cannot be read or holds no such socket."""
+    tail = f":{port:04X}"
+    with contextlib.suppress(OSError), open("/proc/net/udp") as fh:
+        for line in fh.read().splitlines()[1:]:
+            f = line.split()
+            if f[1].endswith(tail):
+                return int(f[-1])
+    return None
+
+
 class UdpLink:
     """``async with UdpLink(endpoint, codec, handler, name) as link: link.send(msg)``.
 
@@ -103,16 +115,8 @@ class UdpLink:
         return int(self._sock.getsockname()[1])
 
     def kernel_drops(self) -> int | None:
-        """Datagrams the kernel dropped on this socket (receive buffer full), from /proc/net/udp."""
-        if self._sock is None:
-            return None
-        port = f":{self.local_port:04X}"
-        with contextlib.suppress(OSError):
-            for line in open("/proc/net/udp").read().splitlines()[1:]:  # noqa: SIM115
-                f = line.split()
-                if f[1].endswith(port):
-                    return int(f[-1])
-        return None
+        """Datagrams the kernel dropped on this socket (receive buffer full)."""
+        return None if self._sock is None else port_kernel_drops(self.local_port)
 
     def send_bytes(self, data: bytes) -> None:
         """Send whole frames (one, or several packed): at once, or held while corked (then a send

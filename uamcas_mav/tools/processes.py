@@ -15,6 +15,8 @@ import sys
 from pathlib import Path
 from typing import IO
 
+from uamcas_mav.mavlink.udp import port_kernel_drops
+
 ROOT = Path(__file__).resolve().parent.parent.parent
 
 
@@ -50,10 +52,5 @@ def rss_mb(pid: int) -> float:
 
 
 def kernel_drops(port: int) -> int:
-    """Datagrams the kernel dropped on the UDP socket bound to ``port`` (its receive buffer full)."""
-    with open("/proc/net/udp") as fh:
-        for line in fh.read().splitlines()[1:]:
-            f = line.split()
-            if f[1].endswith(f":{port:04X}"):
-                return int(f[-1])
-    return 0
+    """Datagrams the kernel dropped on the UDP socket bound to ``port``: 0 if there is no such socket."""
+    return port_kernel_drops(port) or 0
