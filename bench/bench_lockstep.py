@@ -8,13 +8,15 @@ crossing L1 1 km apart, as ``bench_campaign.with_intruders``; 0: the route's ref
 Prints the machine, then per count: simulated flight seconds, wall seconds of the whole command
 (start-up, the truth file and the metrics included) and their ratio, and the lockstep's own speed
 (simulated seconds over the wall seconds of the SITL's stepping loop, from its log) with the number of
-handshakes.
+handshakes, the wall time of one, and the CPU time each process spent per handshake (the SITL's in its
+loop, the daemon's since its link opened: start-up and the last steps after the loop included).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import subprocess
 import sys
@@ -70,8 +72,15 @@ def main() -> int:
                 continue
             wall = time.perf_counter() - t
             sim = json.loads(out.read_text())["flight_time_s"]
-            loop = re.search(r"\((\d+) handshakes, (\d+)x real time\)", (work / "sitl.log").read_text())
-            lockstep = f"; the lockstep loop {loop[2]}x ({loop[1]} handshakes)" if loop else ""
+            loop = re.search(r"\((\d+) handshakes, (\d+)x real time, ([\d.]+) CPU s of ([\d.]+) wall s\)",
+                             (work / "sitl.log").read_text())
+            lockstep = ""
+            if loop:
+                n_hs, wall_loop = int(loop[1]), float(loop[4])
+                daemon_cpu = json.loads((work / "daemon" / "stats.json").read_text()).get("cpu_s") or math.nan
+                sitl_us, daemon_us = 1e6 * float(loop[3]) / n_hs, 1e6 * daemon_cpu / n_hs
+                lockstep = (f"; the lockstep loop {loop[2]}x ({n_hs} handshakes, {1e6 * wall_loop / n_hs:.0f} us each: "
+                            f"SITL CPU {sitl_us:.0f} us, daemon CPU {daemon_us:.0f} us)")
             print(f"{n:4d} intruders: {sim:7.1f} sim s in {wall:6.2f} wall s = {sim / wall:5.0f}x real time "
                   f"(the whole command){lockstep}")  # fmt: skip
     return 0

@@ -7,6 +7,8 @@ id), which survives any GCS or router unchanged. Altitude is geometric (WGS84) A
 
 from __future__ import annotations
 
+import math
+import struct
 from typing import Any
 
 import numpy as np
@@ -64,8 +66,48 @@ def adsb_payloads(batch: TrackBatch, frame: Frame) -> NDArray[np.void]:
     return p
 
 
+#: Sweeps of fewer reports than this are packed report by report (``adsb_rows``): in lockstep a sweep holds
+#: a handful, where the ~20 array calls of ``adsb_payloads`` cost ~100 us whatever their length
+FEW_REPORTS = 16
+_ROW = mavlink.MAVLink_adsb_vehicle_message.unpacker  # the payload's wire layout
+_CALLSIGN_PREFIX = [PREFIX.get(c, "UNK") for c in range(len(_PREFIX_BYTES))]
+
+
+def adsb_rows(batch: TrackBatch, frame: Frame) -> bytes | None:
+    """``adsb_payloads(batch, frame).tobytes()`` in plain Python, report by report: the same
+    arithmetic (numpy's ``rint`` is Python's ``round``, half to even), bit for bit
+    (``tests/test_batch_encoder.py``). None where a value does not fit its field (a NaN, a negative
+    speed): numpy's casts of those are what the array path gives, and it gives them."""
+    f = batch.fields
+    if len(batch) <= 2:  # a point at a time (7 us each) beats one array call (20 us) for one or two
+        geo = [frame.point_to_geodetic(x, y, z) for x, y, z in zip(*(f[k].tolist() for k in (1, 2, 3)), strict=True)]
+    else:
+        geo = list(zip(*(a.tolist() for a in frame.to_geodetic(f[1], f[2], f[3])), strict=True))
+    out = []
+    try:
+        for tid, (lat, lon, alt), speed, course, vz, code_f in zip(
+            batch.track_id.tolist(), geo, *(f[k].tolist() for k in range(4, 8)), strict=True
+        ):
+            code = int(code_f)
+            prefix = _CALLSIGN_PREFIX[code] if 0 <= code < len(_CALLSIGN_PREFIX) else _CALLSIGN_PREFIX[0]
+            out.append(_ROW.pack(
+                tid & 0xFFFFFF, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                round(math.degrees(course) * 100) % 36000, min(round(speed * 100), 65535),
+                min(max(round(vz * 100), -32768), 32767), FLAGS, 0, mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                f"{prefix}{tid % 100000:05d}".encode(),
+                mavlink.ADSB_EMITTER_TYPE_UAV if code == 1 else mavlink.ADSB_EMITTER_TYPE_NO_INFO, 0,
+            ))  # fmt: skip
+    except (ValueError, OverflowError, struct.error):  # NaN, infinity, a value beyond its field
+        return None
+    return b"".join(out)
+
+
 def adsb_frames(batch: TrackBatch, frame: Frame, mav: Any) -> tuple[bytes, NDArray[np.int64]]:
     """Every update's ADSB_VEHICLE frame from the sender ``mav``, concatenated, with each frame's end."""
+    if len(batch) < FEW_REPORTS:
+        rows = adsb_rows(batch, frame)
+        if rows is not None:
+            return ADSB_BATCH.encode_rows(rows, mav)
     return ADSB_BATCH.encode(adsb_payloads(batch, frame), mav)
 
 

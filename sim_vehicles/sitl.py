@@ -28,6 +28,7 @@ import asyncio
 import json
 import logging
 import math
+import selectors
 import time
 from collections import Counter
 from contextlib import AsyncExitStack
@@ -54,8 +55,8 @@ from uamcas_mav.scenario import Scenario
 SYSTEM = 1
 AUTOPILOT_COMPONENT = 1
 SENSOR_COMPONENT = mavlink.MAV_COMP_ID_ADSB
-#: In lockstep the loop yields at every handshake, at least this often between (what else arrived, from
-#: a GCS say, is handled then): a loop iteration per step costs as much as a step's physics
+#: In lockstep the loop runs this often (other tasks, what arrived between handshakes); the handshakes
+#: themselves wait on the sockets directly: a loop iteration per step costs as much as a step's physics
 YIELD_EVERY_STEPS = 10
 _log = logging.getLogger("sitl")
 
@@ -73,6 +74,7 @@ class SitlStats:
     steps: int = 0
     handshakes: int = 0  # steps a companion was told something in, and answered (or timed out)
     wall_s: float = 0.0  # of the stepping loop
+    cpu_s: float = 0.0  # this process's CPU time in the stepping loop (the rest of the wall is waiting)
     overruns: int = 0
     max_lag_s: float = 0.0
     routed: Counter[str] = field(default_factory=Counter)
@@ -132,7 +134,11 @@ class Sitl:
         self.lockstep_timeout_s = lockstep_timeout_s
         self._awaiting: set[str] = set()
         self._pending_ts = -1
+        self._selector: selectors.BaseSelector | None = None
         self._acked: asyncio.Future[bool] | None = None
+        #: a lockstep companion runs as a task of this event loop (``uamcas run``'s no-CAS flight): the
+        #: handshake then waits through the loop, which must run for it to answer
+        self.companions_in_process = False
 
     @property
     def now_s(self) -> float:
@@ -143,10 +149,14 @@ class Sitl:
             for name, ep in self._endpoints.items():
                 codec = self.ap_codec  # decoding only; outgoing frames carry their own source ids
                 self.links[name] = await stack.enter_async_context(UdpLink(ep, codec, self._on_message, name))
-            start = time.monotonic()
+            start, cpu0 = time.monotonic(), time.process_time()
             end_tick = round(duration_s / self.dt_s)
             links = list(self.links.values())
             waited = self.tick
+            self._selector = selectors.DefaultSelector()
+            for link in links:
+                self._selector.register(link.fileno(), selectors.EVENT_READ, link)
+            stack.callback(self._selector.close)
             while self.tick < end_tick:
                 for link in links:
                     link.cork()  # the step's frames, TIMESYNC last, go out packed at the uncork
@@ -166,13 +176,13 @@ class Sitl:
                     break
                 if told:
                     await self._handshake(told)
-                    waited = self.tick
                 if not math.isinf(self.speedup):
                     await self._pace(start)  # in lockstep too: no faster than the speedup (to watch on a GCS)
-                elif not told and (not self.lockstep_peers or self.tick - waited >= YIELD_EVERY_STEPS):
-                    await asyncio.sleep(0)  # let what arrived be handled
+                elif not self.lockstep_peers or self.tick - waited >= YIELD_EVERY_STEPS:
+                    await asyncio.sleep(0)  # let the loop run: what arrived, other tasks
                     waited = self.tick
             self.stats.wall_s = time.monotonic() - start
+            self.stats.cpu_s = time.process_time() - cpu0
 
     async def _pace(self, start: float) -> None:
         target = start + self.now_s / self.speedup
@@ -186,13 +196,12 @@ class Sitl:
 
     async def _handshake(self, told: list[str]) -> None:
         """Wait for every companion told something this step to answer its TIMESYNC."""
-        loop = asyncio.get_running_loop()
         self._awaiting = set(told)
-        self._acked = acked = loop.create_future()
-        timer = loop.call_later(self.lockstep_timeout_s, lambda: acked.done() or acked.set_result(False))
-        answered = await acked
-        timer.cancel()
-        if not answered:
+        if self.companions_in_process:
+            await self._answers_through_the_loop()
+        else:
+            self._answers_on_the_sockets()
+        if self._awaiting:
             for name in sorted(self._awaiting):
                 _log.warning(
                     "lockstep: %s silent for %.1f s at t=%.2f s, dropped from the lockstep",
@@ -203,6 +212,29 @@ class Sitl:
                 self.stats.routed[f"lockstep_dropped_{name}"] += 1
             self.lockstep_peers -= self._awaiting
         self.stats.handshakes += 1
+
+    def _answers_on_the_sockets(self) -> None:
+        """Waited on the links' sockets directly, not through the event loop: a loop iteration, a future
+        and a timer per step cost about as much as the ping-pong itself (~45 us of ~100 us, measured
+        between two processes here). What arrives meanwhile, on any link, is handled as the loop would
+        handle it; the loop itself runs every ``YIELD_EVERY_STEPS`` steps."""
+        assert self._selector is not None
+        end = time.monotonic() + self.lockstep_timeout_s
+        while self._awaiting:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            for key, _ in self._selector.select(left):
+                key.data.read_ready()
+
+    async def _answers_through_the_loop(self) -> None:
+        """A companion that is a task of this process's event loop answers only while the loop runs."""
+        loop = asyncio.get_running_loop()
+        self._acked = acked = loop.create_future()
+        timer = loop.call_later(self.lockstep_timeout_s, lambda: acked.done() or acked.set_result(False))
+        await acked
+        timer.cancel()
+        self._acked = None
 
     def truth_rows(self) -> list[dict[str, Any]]:
         """Ground truth, one row per sensor step, as ``write_truth`` writes it and the metrics read it
@@ -324,11 +356,13 @@ def log_summary(sitl: Sitl) -> None:
     """The run's counters, in the log: steps, handshakes and speed, links, autopilot, routing."""
     st = sitl.stats
     _log.info(
-        "stopped at t=%.1f s after %d steps (%d handshakes, %.0fx real time), %d overruns",
+        "stopped at t=%.1f s after %d steps (%d handshakes, %.0fx real time, %.2f CPU s of %.2f wall s), %d overruns",
         sitl.now_s,
         st.steps,
         st.handshakes,
         sitl.now_s / st.wall_s if st.wall_s > 0 else math.inf,
+        st.cpu_s,
+        st.wall_s,
         st.overruns,
     )
     _log.info("decode errors: %s", dict(sitl.ap_codec.errors))

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_vehicles.emitter import FLAGS, adsb_frames, callsign
+from sim_vehicles.emitter import ADSB_BATCH, FEW_REPORTS, FLAGS, adsb_frames, adsb_payloads, adsb_rows, callsign
 from uamcas_mav.core.inputs import TrackBatch
 from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
@@ -83,6 +83,30 @@ def test_many_frames_take_the_array_paths_and_still_match(islands, n) -> None:
     decoded = Codec(255, 0).decode(blob)
     assert [m.ICAO_address for m in decoded] == list(range(n))
     assert [m.callsign for m in decoded[:3]] == [callsign(int(c), i) for i, c in enumerate(batch.class_code[:3])]
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(track, min_size=1, max_size=FEW_REPORTS + 4, unique_by=lambda r: r[0]))
+def test_a_few_reports_packed_one_by_one_are_the_array_payloads_bit_for_bit(islands, rows) -> None:
+    """The report-by-report path (one or two points converted singly, more as one array) against the
+    numpy one, on both sides of where ``adsb_frames`` switches between them."""
+    cols = list(zip(*rows, strict=True))
+    batch = TrackBatch.of(np.array(cols[0]), 5.0, *cols[1:7], np.array(cols[7]))
+    frame = islands.geography.frame
+    assert adsb_rows(batch, frame) == adsb_payloads(batch, frame).tobytes()
+
+
+def test_a_value_that_does_not_fit_leaves_the_few_path_to_the_array_one(islands) -> None:
+    frame = islands.geography.frame
+    for row, bad in ((4, math.nan), (4, -3.0), (3, 1e300)):  # NaN, a negative speed, an altitude past its field
+        values = [[10.0, 20.0], [0.0, 5.0], [300.0, 300.0], [12.0, 13.0], [0.5, 1.0], [0.0, 0.0]]
+        values[row - 1][1] = bad
+        batch = TrackBatch.of(np.array([1, 2]), 5.0, *values, np.array([1, 2]))
+        assert adsb_rows(batch, frame) is None
+        with np.errstate(invalid="ignore", over="ignore"):
+            expected_blob, _ = ADSB_BATCH.encode(adsb_payloads(batch, frame), Codec(1, 156).mav)
+            blob, _ = adsb_frames(batch, frame, Codec(1, 156).mav)
+        assert blob == expected_blob
 
 
 @given(st.lists(st.integers(12, 300), min_size=1, max_size=200), st.integers(280, 2000))

@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import AlertLevel, Continue, DepartOnRoute, DivertTo, Manoeuvre, Postpone
+from uamcas_mav.core.phases import Phase
 from uamcas_mav.daemon import limits
 from uamcas_mav.daemon.authority import Authority
 from uamcas_mav.daemon.clock import AutopilotClock
@@ -72,6 +73,9 @@ SEVERITY = {
     AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
 }
 ARRIVED_M = 30.0
+#: The engine's phases whose judgement reads the course to the rejoin point (clear of conflict, judged
+#: from the resumed flight: AirborneEngine._threat_after_resume)
+RESUME_JUDGED = (Phase.TACTICAL, Phase.RECOVERING)
 OWN_STATE_TIMEOUT_S = 3.0  # no GLOBAL_POSITION_INT for this long: the CAS is degraded, and says so
 READY_WAIT_S = 120.0  # the longest the departure waits for the autopilot's pre-arm checks before arming
 SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
@@ -139,6 +143,7 @@ class Daemon:
         self.confirm = CommandTracker()
         self.missions = MissionClient(self.codec.mav)
         self._mission_xy: tuple[list | None, np.ndarray] = (None, np.zeros((0, 2)))
+        self._resume_fresh = False  # the rejoin point and course computed this step
         self.handler: StackHandler | None = None  # known from the autopilot's first HEARTBEAT
         self.authority: Authority | None = None
         self.log_dir = log_dir
@@ -154,6 +159,7 @@ class Daemon:
             else None
         )
         self.link: Link | None = None
+        self._cpu0: float | None = None  # process CPU time when the link opened
         self.traffic_link: Link | None = None
         self.traffic_codec: Codec | None = None
         self._foreign_codec = Codec(1, COMPONENT)  # decodes what other addresses send, for the alert only
@@ -201,6 +207,7 @@ class Daemon:
                     traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic")
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
+                self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
                 _log.info("%s %s (%s)", LISTENING, self.master, "lockstep" if self.lockstep else "free-running")
                 if self.departure is None:
                     _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
@@ -263,6 +270,7 @@ class Daemon:
             "outbox_history": len(self.mqtt.outbox.history) if self.mqtt else 0,
             "link_losses": self.watch.losses,
             "tlog": {"frames": self.tlog.frames, **self.tlog.stats} if self.tlog is not None else {},
+            "cpu_s": round(time.process_time() - self._cpu0, 3) if self._cpu0 is not None else None,
         }
 
     def _signing_counts(self) -> dict[str, Any]:
@@ -602,7 +610,10 @@ class Daemon:
         batch = self.tracks.take()
         if self.flight.phase is F.WAITING and not self._acquire(now_s):
             return
-        self._update_resume_course()
+        self._resume_fresh = False
+        self.own.resume_course_rad = None  # this step's, or none: never a course from an older position
+        if self.engine.phase in RESUME_JUDGED:
+            self._update_resume_course()
         self._flight_edges(now_s)
         if self.flight.phase is F.DEPARTURE and self.departure is not None and not self.departure.done:
             decision = self.departure.step(now_s, batch)
@@ -847,6 +858,8 @@ class Daemon:
 
     def _command(self, m: Manoeuvre, now_s: float) -> None:
         assert self.handler is not None and self.authority is not None
+        if not self._resume_fresh:  # a parallel path is laid along the course to the rejoin point
+            self._update_resume_course()
         commands = self.handler.commands(m, self.own)
         self.authority.requested(commands)
         for msg in self.confirm.submit(m.describe(), commands, self._timer(), m.track_id, m, now_s):
@@ -950,7 +963,10 @@ class Daemon:
     def _update_resume_course(self) -> None:
         """Where to rejoin the mission — the first waypoint not yet abeam from the active one on (a
         detour may have carried the vehicle past it: flying back would be a U-turn) — and the course to
-        it, which the engine judges clear of conflict against."""
+        it, which the engine judges clear of conflict against. Computed only in the steps that use it
+        (``RESUME_JUDGED`` phases, and before a command): a geodesic and the mission's polyline every
+        step were ~15 % of a lockstep step's work."""
+        self._resume_fresh = True
         mission = self.missions.items
         if not mission or not math.isfinite(self.own.x_m):
             return

@@ -79,7 +79,7 @@ class FrameBatch:
         if n == 0:
             return b"", np.zeros(0, np.int64)
         if n < _NUMPY_FRAMES_FROM:  # a sweep of ten: the fixed cost of a dozen array operations dominates
-            return self._encode_few(payloads.tobytes(), n, mav)
+            return self.encode_rows(payloads.tobytes(), mav)
         body = payloads.view(np.uint8).reshape(n, self.size)
         # MAVLink 2 strips trailing zero bytes of the payload (keeping at least one)
         nonzero = body != 0
@@ -110,7 +110,11 @@ class FrameBatch:
         return frames[keep].tobytes(), np.cumsum(end + 2)
 
 
-    def _encode_few(self, rows: bytes, n: int, mav: mavlink.MAVLink) -> tuple[bytes, NDArray[np.int64]]:
+    def encode_rows(self, rows: bytes, mav: mavlink.MAVLink) -> tuple[bytes, NDArray[np.int64]]:
+        """``encode`` of payloads already packed back to back in wire layout (a few, frame by frame)."""
+        if mav.signing.sign_outgoing:
+            raise ValueError("signed frames are encoded one at a time (the signature covers each frame)")
+        n = len(rows) // self.size
         size, msgid, extra = self.size, self._msgid.to_bytes(3, "little"), bytes((self._crc_extra,))
         frames = [frame_v2(rows[i * size : (i + 1) * size], (mav.seq + i) % 256, mav.srcSystem, mav.srcComponent,
                            msgid, extra) for i in range(n)]  # fmt: skip

@@ -81,7 +81,7 @@ class UdpLink:
             sock.connect((host, self.endpoint.port))
             self.peer = sock.getpeername()
         self._sock = sock
-        asyncio.get_running_loop().add_reader(sock.fileno(), self._readable)
+        asyncio.get_running_loop().add_reader(sock.fileno(), self.read_ready)
         return self
 
     async def __aexit__(self, *exc: object) -> None:
@@ -93,7 +93,14 @@ class UdpLink:
             self._sock.close()
             self._sock = None
 
-    def _readable(self) -> None:
+    def fileno(self) -> int:
+        """The socket's descriptor: a caller that waits on it itself (the lockstep SITL) calls
+        ``read_ready`` when it is readable, as the event loop does."""
+        assert self._sock is not None
+        return self._sock.fileno()
+
+    def read_ready(self) -> None:
+        """Drain the socket: every waiting datagram handled, then ``on_burst`` once."""
         sock = self._sock
         if sock is None:
             return

@@ -199,6 +199,7 @@ def _wait_listening(log: Path, proc: subprocess.Popen, timeout_s: float = 30.0) 
 
 async def _fly_without_cas(islands: Islands, scenario: Scenario, port: int, sitl: Sitl, duration_s: float) -> None:
     starter = MissionStarter(islands, scenario.route, f"udpin:127.0.0.1:{port}", start_at_s=scenario.departure_s)
+    sitl.companions_in_process = True  # the starter answers the lockstep as a task of this loop
     async with starter.companion:
         await sitl.run(duration_s)
 
