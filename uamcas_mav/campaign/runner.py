@@ -9,6 +9,7 @@ plan gives the same files.
 from __future__ import annotations
 
 import dataclasses
+import multiprocessing
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
@@ -23,6 +24,7 @@ from sim_vehicles.placement import References
 from uamcas_mav.campaign.plan import SCENARIO_ROOT, Flight
 from uamcas_mav.islands import DATA_DIR, Islands, load_islands
 from uamcas_mav.scenario import load_scenario
+from uamcas_mav.tools.cpu import pin_worker
 
 Mode = Literal["inprocess", "mavlink"]
 
@@ -130,7 +132,9 @@ def _each(flights: list[Flight], mode: Mode, jobs: int, tick: Callable[[int], An
             yield fly(f, mode)
             tick(1)
         return
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
+    # mavlink mode: each worker's lockstep pair on a processor of its own (tools/cpu.py)
+    pin = {"initializer": pin_worker, "initargs": (multiprocessing.Value("i", 0),)} if mode == "mavlink" else {}
+    with ProcessPoolExecutor(max_workers=jobs, **pin) as pool:
         for r in pool.map(_fly_star, [(f, mode) for f in flights], chunksize=1):
             yield r
             tick(1)

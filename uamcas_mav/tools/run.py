@@ -35,6 +35,7 @@ from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.scenario import Scenario, load_scenario
+from uamcas_mav.tools.cpu import one_cpu
 from uamcas_mav.tools.fasttime import energy_kwh
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 from uamcas_mav.tools.stacks import STACKS
@@ -147,7 +148,8 @@ def fly(
             try:
                 sitl = _sitl(islands, scenario, configuration, seed, links, speedup)  # while the daemon starts
                 _wait_listening(work / "daemon.log", daemon)
-                asyncio.run(sitl.run(duration_s))
+                with one_cpu(daemon.pid):  # the pair runs one at a time: one processor, no cross-CPU wake-ups
+                    asyncio.run(sitl.run(duration_s))
             finally:
                 stop(daemon)
         else:
