@@ -21,7 +21,7 @@ def _frames(mav: mavlink.MAVLink) -> st.SearchStrategy[bytes]:
         return buf
 
     adsb = st.builds(mavlink.MAVLink_adsb_vehicle_message, u32.map(lambda v: v & 0xFFFFFF), i32, i32, u8, i32,
-                     u16, u16, i16, st.binary(max_size=9).map(lambda b: b.replace(b"\0", b"A")), u8, u8, u16, u16)
+                     u16, u16, i16, st.binary(max_size=9), u8, u8, u16, u16)  # zeros inside too
     gpi = st.builds(mavlink.MAVLink_global_position_int_message, u32, i32, i32, i32, i32, i16, i16, i16, u16)
     hb = st.builds(mavlink.MAVLink_heartbeat_message, u8, u8, u8, u32, u8, st.just(3))
     ts = st.builds(mavlink.MAVLink_timesync_message, st.integers(-(2**63), 2**63 - 1),
@@ -60,10 +60,11 @@ def datagrams(draw) -> bytes:
 
 
 def _seen(msgs: list) -> list:
+    """Everything a message holds: its fields, its text and raw strings, its frame, its header's fields."""
     return [
-        (m.get_type(), m.to_dict(), bytes(m.get_msgbuf()), bytes(m._payload or b""), m._crc, m.get_srcSystem(),
-         m.get_srcComponent(), m.get_seq(), m._header.incompat_flags, m._header.compat_flags, m._header.mlen,
-         m.get_signed())
+        (m.get_type(), m.to_dict(), {k: v for k, v in vars(m).items() if k != "_header"}, bytes(m.get_msgbuf()),
+         bytes(m._payload or b""), m._crc, m.get_srcSystem(), m.get_srcComponent(), m.get_seq(),
+         m._header.incompat_flags, m._header.compat_flags, m._header.mlen, m.get_signed())
         for m in msgs
     ]  # fmt: skip
 
