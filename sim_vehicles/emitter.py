@@ -68,7 +68,7 @@ def adsb_payloads(batch: TrackBatch, frame: Frame) -> NDArray[np.void]:
 
 #: Sweeps of fewer reports than this are packed report by report (``adsb_rows``): in lockstep a sweep holds
 #: a handful, where the ~20 array calls of ``adsb_payloads`` cost ~100 us whatever their length
-FEW_REPORTS = 16
+FEW_TO_PACK = 16
 _ROW = mavlink.MAVLink_adsb_vehicle_message.unpacker  # the payload's wire layout
 _CALLSIGN_PREFIX = [PREFIX.get(c, "UNK") for c in range(len(_PREFIX_BYTES))]
 
@@ -104,7 +104,7 @@ def adsb_rows(batch: TrackBatch, frame: Frame) -> bytes | None:
 
 def adsb_frames(batch: TrackBatch, frame: Frame, mav: Any) -> tuple[bytes, NDArray[np.int64]]:
     """Every update's ADSB_VEHICLE frame from the sender ``mav``, concatenated, with each frame's end."""
-    if len(batch) < FEW_REPORTS:
+    if len(batch) < FEW_TO_PACK:
         rows = adsb_rows(batch, frame)
         if rows is not None:
             return ADSB_BATCH.encode_rows(rows, mav)

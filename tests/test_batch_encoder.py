@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_vehicles.emitter import ADSB_BATCH, FEW_REPORTS, FLAGS, adsb_frames, adsb_payloads, adsb_rows, callsign
+from sim_vehicles.emitter import ADSB_BATCH, FEW_TO_PACK, FLAGS, adsb_frames, adsb_payloads, adsb_rows, callsign
 from uamcas_mav.core.inputs import TrackBatch
 from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
@@ -86,7 +86,7 @@ def test_many_frames_take_the_array_paths_and_still_match(islands, n) -> None:
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.lists(track, min_size=1, max_size=FEW_REPORTS + 4, unique_by=lambda r: r[0]))
+@given(st.lists(track, min_size=1, max_size=FEW_TO_PACK + 4, unique_by=lambda r: r[0]))
 def test_a_few_reports_packed_one_by_one_are_the_array_payloads_bit_for_bit(islands, rows) -> None:
     """The report-by-report path (one or two points converted singly, more as one array) against the
     numpy one, on both sides of where ``adsb_frames`` switches between them."""

@@ -19,7 +19,7 @@ from uamcas_mav.core.outputs import DivertTo, Hover, ResumeRoute, TurnTo
 from uamcas_mav.daemon.app import Daemon
 from uamcas_mav.daemon.authority import STALE_HEARTBEATS, Authority
 from uamcas_mav.daemon.confirm import MAX_ATTEMPTS, CommandTracker
-from uamcas_mav.daemon.inputs import FEW_REPORTS, OwnTracker, TrackCollector
+from uamcas_mav.daemon.inputs import FEW_TO_CONVERT, OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.stacks import ArduPilotHandler, Px4Handler, handler_for
 from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD, px4_mode
@@ -315,7 +315,7 @@ _report = st.tuples(
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(_report, min_size=1, max_size=FEW_REPORTS))
+@given(st.lists(_report, min_size=1, max_size=FEW_TO_CONVERT))
 def test_a_few_reports_convert_bit_for_bit_as_a_batch_does(islands, rows) -> None:
     """The point-by-point conversion of a burst's few reports gives the batch conversion's numbers exactly
     (the engine's decisions must not depend on how many reports a burst happened to hold)."""

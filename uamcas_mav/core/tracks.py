@@ -49,7 +49,7 @@ DROP_REASONS = (
     "suspect_confirmed",  # suspects still reported, plausibly, when their confirmation time came
 )
 _FUTURE_TOLERANCE_S = 1e-6
-FEW_REPORTS = 4  # a batch of at most this many known tracks is merged in plain floats (_merge_few)
+FEW_TO_MERGE = 4  # a batch of at most this many known tracks is merged in plain floats (_merge_few)
 _BIG = 1e12  # finite bound for unbounded fields, so that +-inf fails the range check
 
 
@@ -143,7 +143,7 @@ class TrackTable:
                 return
         if rows.shape[0] == n and (n == 1 or bool((ids[1:] > ids[:-1]).all())):
             # all valid, ids strictly increasing: no duplicate to resolve
-            if n > FEW_REPORTS or not self._merge_few(batch, now_s):
+            if n > FEW_TO_MERGE or not self._merge_few(batch, now_s):
                 self._merge(batch, rows, now_s)
             return
         self._merge(batch, self._newest_per_id(ids, fields[0], rows), now_s)

@@ -31,7 +31,7 @@ CLASS_OF_PREFIX = {"DRN": 1, "BRD": 2, "UNK": 0}
 _FROM = {"autopilot": "from_autopilot", "traffic": "from_traffic"}  # the counters' keys, built once
 AIRBORNE_HEIGHT_M = 5.0  # above the nearest vertiport's ground
 AIRBORNE_VS_M_S = 1.0
-FEW_REPORTS = 8  # a batch of at most this many is converted point by point (TrackCollector.take)
+FEW_TO_CONVERT = 8  # a batch of at most this many is converted point by point (TrackCollector.take)
 
 
 def class_code(msg: Any) -> int:
@@ -171,7 +171,7 @@ class TrackCollector:
         if not self._rows:
             return TrackBatch.empty()
         rows, self._rows = self._rows, []
-        ids, fields = (self.fields_of_few if len(rows) <= FEW_REPORTS else self.fields_of_many)(rows)
+        ids, fields = (self.fields_of_few if len(rows) <= FEW_TO_CONVERT else self.fields_of_many)(rows)
         return TrackBatch.of_fields(ids, fields, None)
 
     def fields_of_many(self, rows: list[tuple[float, ...]]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
