@@ -51,6 +51,11 @@ DEFAULT_RATES_HZ = {
 STOCK_RATES_HZ = {M.MAVLINK_MSG_ID_HEARTBEAT: 1.0}
 #: Messages a client may ask for beyond the default set (ADSB_VEHICLE: the sensor's reports, forwarded)
 REQUESTABLE = frozenset(DEFAULT_RATES_HZ) | {M.MAVLINK_MSG_ID_ADSB_VEHICLE}
+#: the 10 Hz streams, framed from their arguments (``Autopilot.build_args``)
+STREAM_CLASSES = {
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: M.MAVLink_global_position_int_message,
+    M.MAVLINK_MSG_ID_ATTITUDE: M.MAVLink_attitude_message,
+}
 #: REQUEST_DATA_STREAM groups, as ArduPilot groups its streams (GCS_MAVLink: STREAM_POSITION, ...)
 DATA_STREAMS = {
     M.MAV_DATA_STREAM_EXTENDED_STATUS: (
@@ -442,20 +447,15 @@ class Autopilot:
         self._soonest[link] = soonest
         return out
 
-    def build(self, msg_id: int) -> Any | None:
-        mav, s, now = self.mav, self.vehicle.s, self.now_s
-        boot_ms = int(now * 1000) & 0xFFFFFFFF
-        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED if self.behaviour in ("guided", "auto") else 0
-            base |= M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
-            status = M.MAV_STATE_ACTIVE if self.armed and not self.landed else M.MAV_STATE_STANDBY
-            return mav.heartbeat_encode(self.config.mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode, status)
-        lat, lon, alt = self.geodetic()
-        ve, vn = s.speed_m_s * math.sin(s.course_rad), s.speed_m_s * math.cos(s.course_rad)
+    def build_args(self, msg_id: int) -> tuple | None:
+        """The constructor arguments of a 10 Hz stream's message (``STREAM_CLASSES``), for the runner to
+        frame without building it (``Codec.encode_args``); None for the others (``build``)."""
+        s = self.vehicle.s
         if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return mav.global_position_int_encode(
-                boot_ms,
+            lat, lon, alt = self.geodetic()
+            ve, vn = s.speed_m_s * math.sin(s.course_rad), s.speed_m_s * math.cos(s.course_rad)
+            return (
+                int(self.now_s * 1000) & 0xFFFFFFFF,
                 round(lat * 1e7),
                 round(lon * 1e7),
                 round(alt * 1000),
@@ -466,7 +466,23 @@ class Autopilot:
                 round(math.degrees(s.course_rad) * 100) % 36000,
             )
         if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            return mav.attitude_encode(boot_ms, 0.0, 0.0, float(math.remainder(s.course_rad, 2 * math.pi)), 0, 0, 0)
+            yaw = float(math.remainder(s.course_rad, 2 * math.pi))
+            return int(self.now_s * 1000) & 0xFFFFFFFF, 0.0, 0.0, yaw, 0, 0, 0
+        return None
+
+    def build(self, msg_id: int) -> Any | None:
+        args = self.build_args(msg_id)
+        if args is not None:
+            return STREAM_CLASSES[msg_id](*args)
+        mav, s, now = self.mav, self.vehicle.s, self.now_s
+        boot_ms = int(now * 1000) & 0xFFFFFFFF
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED if self.behaviour in ("guided", "auto") else 0
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+            status = M.MAV_STATE_ACTIVE if self.armed and not self.landed else M.MAV_STATE_STANDBY
+            return mav.heartbeat_encode(self.config.mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode, status)
+        lat, lon, alt = self.geodetic()
         if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
             return mav.vfr_hud_encode(
                 s.speed_m_s,

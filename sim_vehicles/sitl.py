@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_vehicles.autopilot import Autopilot
+from sim_vehicles.autopilot import STREAM_CLASSES, Autopilot
 from sim_vehicles.emitter import adsb_frames, adsb_messages
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.placement import intruder_specs
@@ -95,8 +95,12 @@ class Sitl:
         lockstep_timeout_s: float = 10.0,
         stock_links: tuple[str, ...] = ("cas",),
         signing: Signing | None = None,
+        busy_wait_s: float = 0.0,
     ) -> None:
         self.islands = islands
+        #: a handshake polls the sockets this long before it sleeps on them (a companion busy-waiting on
+        #: another processor answers within it; ``uamcas run --busy-wait``)
+        self.busy_wait_s = busy_wait_s
         self.scenario = scenario
         self.dt_s = dt_s
         self.speedup = speedup  # math.inf: as fast as the CPU allows
@@ -217,14 +221,16 @@ class Sitl:
         """Waited on the links' sockets directly, not through the event loop: a loop iteration, a future
         and a timer per step cost about as much as the ping-pong itself (~45 us of ~100 us, measured
         between two processes here). What arrives meanwhile, on any link, is handled as the loop would
-        handle it; the loop itself runs every ``YIELD_EVERY_STEPS`` steps."""
+        handle it; the loop itself runs every ``YIELD_EVERY_STEPS`` steps. With ``busy_wait_s`` the
+        sockets are polled, not slept on, for that long first."""
         assert self._selector is not None
-        end = time.monotonic() + self.lockstep_timeout_s
+        now = time.monotonic()
+        end, poll_until = now + self.lockstep_timeout_s, now + self.busy_wait_s
         while self._awaiting:
-            left = end - time.monotonic()
-            if left <= 0:
+            now = time.monotonic()
+            if now >= end:
                 return
-            for key, _ in self._selector.select(left):
+            for key, _ in self._selector.select(0 if now < poll_until else end - now):
                 key.data.read_ready()
 
     async def _answers_through_the_loop(self) -> None:
@@ -295,8 +301,12 @@ class Sitl:
         for name, link in self.links.items():
             for msg_id in ap.due(t, name):
                 if msg_id not in encoded:
-                    msg = ap.build(msg_id)
-                    encoded[msg_id] = None if msg is None else self.ap_codec.encode(msg)
+                    args = ap.build_args(msg_id)
+                    if args is not None:
+                        encoded[msg_id] = self.ap_codec.encode_args(STREAM_CLASSES[msg_id], args)
+                    else:
+                        msg = ap.build(msg_id)
+                        encoded[msg_id] = None if msg is None else self.ap_codec.encode(msg)
                 data = encoded[msg_id]
                 if data is not None:
                     link.send_bytes(data)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.codec import _ENCODE_FAST, FAST_IDS, Codec
 
 u8, u16, u32 = st.integers(0, 255), st.integers(0, 2**16 - 1), st.integers(0, 2**32 - 1)
 i16, i32 = st.integers(-(2**15), 2**15 - 1), st.integers(-(2**31), 2**31 - 1)
@@ -29,7 +29,21 @@ def _frames(mav: mavlink.MAVLink) -> st.SearchStrategy[bytes]:
     f32 = st.floats(width=32, allow_nan=False)  # NaN decodes alike but never compares equal
     att = st.builds(mavlink.MAVLink_attitude_message, u32, f32, f32, f32, f32, f32, f32)
     other = st.builds(mavlink.MAVLink_command_ack_message, u16, u8, u8, i32, u8, u8)  # the slow path's
-    return st.one_of(adsb, gpi, att, hb, ts, other).map(encoded)  # fmt: skip
+    every = [any_message(mavlink.mavlink_map[i]) for i in FAST_IDS]  # whatever joins the fast path later too
+    return st.one_of(adsb, gpi, att, hb, ts, other, *every).map(encoded)  # fmt: skip
+
+
+def any_message(cls: type, nan: bool = False) -> st.SearchStrategy[mavlink.MAVLink_message]:
+    """A message of ``cls`` with any value in every field (extensions included): a payload's worth of
+    random bytes, as the wire would carry them; NaN floats only with ``nan`` (they never compare equal)."""
+    def build(payload: bytes) -> mavlink.MAVLink_message:
+        wire = cls.unpacker.unpack(payload)
+        return cls(*(wire[j] for j in cls.orders))
+
+    def no_nan(msg: mavlink.MAVLink_message) -> bool:
+        return nan or all(v == v for v in vars(msg).values() if isinstance(v, float))
+
+    return st.binary(min_size=cls.unpacker.size, max_size=cls.unpacker.size).map(build).filter(no_nan)
 
 
 KEY = bytes(range(32))
@@ -132,7 +146,22 @@ def test_the_fast_encoder_gives_pymavlinks_frames(data) -> None:
         st.builds(mavlink.MAVLink_timesync_message, st.integers(-(2**63), 2**63 - 1), st.integers(-(2**63), 2**63 - 1)),
         st.builds(mavlink.MAVLink_command_long_message, u8, u8, u16, u8, *[f32] * 7),
         st.builds(mavlink.MAVLink_command_int_message, u8, u8, u8, u16, u8, u8, *[f32] * 4, i32, i32, f32),
+        *[any_message(t.cls, nan=True) for t in _ENCODE_FAST.values()],
     )  # fmt: skip
     for msg in data.draw(st.lists(msgs, min_size=1, max_size=5)):
         assert fast.encode(msg) == slow.encode(msg)
     assert fast.mav.seq == slow.mav.seq
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_a_message_framed_from_its_arguments_is_the_message_encoded(data) -> None:
+    """``encode_args`` (the SITL's streams, no message object) gives ``encode``'s bytes and sequence."""
+    system, component, seq = data.draw(u8), data.draw(u8), data.draw(u8)
+    by_args, by_msg = Codec(system, component), Codec(system, component)
+    by_args.mav.seq = by_msg.mav.seq = seq
+    every = [any_message(mavlink.mavlink_map[i], nan=True) for i in (*_ENCODE_FAST, mavlink.MAVLINK_MSG_ID_VFR_HUD)]
+    for msg in data.draw(st.lists(st.one_of(*every), min_size=1, max_size=5)):
+        args = tuple(getattr(msg, f) for f in type(msg).fieldnames)
+        assert by_args.encode_args(type(msg), args) == by_msg.encode(type(msg)(*args))
+    assert by_args.mav.seq == by_msg.mav.seq

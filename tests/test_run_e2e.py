@@ -3,6 +3,8 @@ UDP ports, in lockstep — for every configuration, with and without UAM-CAS (SP
 
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 import pytest
@@ -50,6 +52,20 @@ def test_the_same_run_repeats_exactly(islands, tmp_path) -> None:
     b = fly(islands, SCENARIO_5, "vectored_thrust", workdir=tmp_path / "b")
     assert a == b
     assert (tmp_path / "a/truth.jsonl").read_text() == (tmp_path / "b/truth.jsonl").read_text()
+
+
+def test_busy_waiting_flies_the_same_flight(islands, tmp_path) -> None:
+    """``--busy-wait`` changes how the pair waits for each other, never what they compute."""
+    a = fly(islands, SCENARIO_5, "vectored_thrust", workdir=tmp_path / "a")
+    b = fly(islands, SCENARIO_5, "vectored_thrust", workdir=tmp_path / "b", busy_wait=True)
+    assert a == b
+    assert (tmp_path / "a/truth.jsonl").read_text() == (tmp_path / "b/truth.jsonl").read_text()
+    log = (tmp_path / "b/sitl.log").read_text()
+    if len(os.sched_getaffinity(0)) > 1:
+        assert re.search(r"lockstep pair on processor\(s\) \(\d+, \d+\), busy-waiting", log), log[-2000:]
+        assert "(lockstep, busy-waiting)" in (tmp_path / "b/daemon.log").read_text()
+    else:
+        assert "--busy-wait needs two processors" in log
 
 
 SCENARIO_1 = SCENARIO_5.parent / "01_drone_right_predictable.toml"

@@ -114,8 +114,10 @@ class Daemon:
         status_file: Path | None = None,
         signing: Signing | None = None,
         sensor_range_m: float | None = None,
+        busy_wait: bool = False,
     ) -> None:
         self.islands = islands
+        self.busy_wait = busy_wait  # the master link polls instead of sleeping (``UdpLink``, a lockstep pair)
         self.sensor_range_m = sensor_range_m
         self.signing = signing
         self.status_file = status_file
@@ -193,7 +195,8 @@ class Daemon:
         tasks: list[asyncio.Task[None]] = []
         try:
             async with AsyncExitStack() as stack:
-                link = await stack.enter_async_context(open_link(self.master, self.codec, self._on_message, "master"))
+                master = open_link(self.master, self.codec, self._on_message, "master", busy_wait=self.busy_wait)
+                link = await stack.enter_async_context(master)
                 self.link = link
                 if self.tlog is not None:
                     link.tap = self.tlog.write
@@ -208,7 +211,8 @@ class Daemon:
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
                 self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
-                _log.info("%s %s (%s)", LISTENING, self.master, "lockstep" if self.lockstep else "free-running")
+                pacing = "lockstep" if self.lockstep else "free-running"
+                _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, ", busy-waiting" if self.busy_wait else "")
                 if self.departure is None:
                     _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
                               "pass --depart-at S for the daemon to start one")  # fmt: skip

@@ -70,6 +70,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--lockstep", action="store_true", help="step on the built-in SITL's lockstep TIMESYNC (docs/sitl.md)"
     )
+    p.add_argument(
+        "--busy-wait",
+        action="store_true",
+        help="poll the --master UDP link for 5 ms after each datagram instead of sleeping: a lockstep SITL on "
+        "another free processor gets its answers without wake-ups (uamcas run --busy-wait); burns that processor",
+    )
     p.add_argument("--islands", type=Path, default=None)
     p.add_argument(
         "--status-file", type=Path, default=None, help="rewrite this JSON every second (uamcas health: a health check)"
@@ -113,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         raise UamcasError(f"--depart-at {args.depart_at:g}: a departure time is seconds >= 0 of the autopilot's clock")
     if args.sensor_range is not None and not (math.isfinite(args.sensor_range) and args.sensor_range > 0):
         raise UamcasError(f"--sensor-range {args.sensor_range:g}: a range is metres > 0")
+    if args.busy_wait and parse_endpoint(args.master).kind not in ("udpin", "udpout"):
+        raise UamcasError(f"--busy-wait polls a UDP link; --master {args.master} is not one")
     mqtt_password = None
     if args.mqtt:
         broker = parse_mqtt_url(args.mqtt)  # a bad URL is an error now, not a reconnect loop later
@@ -143,6 +151,7 @@ def run(args: argparse.Namespace) -> int:
         status_file=args.status_file,
         signing=signing.from_arguments(args),
         sensor_range_m=args.sensor_range,
+        busy_wait=args.busy_wait,
     )
 
     # What start-up built (islands, pymavlink's dialect, pyproj) lives as long as the process: out of the

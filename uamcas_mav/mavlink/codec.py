@@ -17,14 +17,18 @@ from uamcas_mav.mavlink.signing import Verifier
 MAVLinkMessage = mavlink.MAVLink_message
 
 #: decoded straight from the datagram (``_fast``): the messages a companion receives by the thousand
-#: (ATTITUDE: the 10 Hz stream that comes with the position; in a datagram after it, it would hand
-#: the rest of the datagram, the lockstep's TIMESYNC included, to pymavlink's parser)
+#: (ATTITUDE: the 10 Hz stream that comes with the position), and the 1 Hz states an autopilot sends
+#: with them: a frame off this path hands the rest of its datagram, the lockstep's TIMESYNC included,
+#: to pymavlink's parser (a 1 Hz step's datagram of seven frames: 62 us against 26, warm)
 FAST_IDS = (
     mavlink.MAVLINK_MSG_ID_ADSB_VEHICLE,
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     mavlink.MAVLINK_MSG_ID_ATTITUDE,
     mavlink.MAVLINK_MSG_ID_HEARTBEAT,
     mavlink.MAVLINK_MSG_ID_TIMESYNC,
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
 )
 
 
@@ -32,7 +36,8 @@ class _FastType:
     """What decoding one message type needs, looked up once: its class, CRC_EXTRA, payload unpacker,
     the order from wire to constructor arguments, which of those are strings."""
 
-    __slots__ = ("cls", "crc_extra", "fields", "msgid", "order", "pack", "size", "strings", "template", "unpack")
+    __slots__ = ("cls", "crc_extra", "fields", "from_args", "msgid", "order", "pack", "size", "strings", "template",
+                 "unpack")  # fmt: skip
 
     def __init__(self, cls: type[MAVLinkMessage]) -> None:
         wire = cls.unpacker.unpack(bytes(cls.unpacker.size))
@@ -45,6 +50,7 @@ class _FastType:
         self.strings = tuple(i for i, j in enumerate(self.order) if isinstance(wire[j], bytes))
         self.pack = cls.unpacker.pack
         self.fields = tuple(cls.ordered_fieldnames)  # wire order
+        self.from_args = tuple(self.order.index(k) for k in range(len(self.order)))  # wire k: argument j
         self.msgid = cls.id.to_bytes(3, "little")
         # Without strings a constructor only stores its arguments: a decoded message is then a copy of
         # the attributes of one built once, with the fields set from the wire (no constructor call).
@@ -54,6 +60,11 @@ class _FastType:
         """pymavlink's unsigned MAVLink 2 ``pack`` of a message without string fields, without its
         header objects and its CRC in Python (the SITL and the lockstep's answers encode a few a step)."""
         payload = self.pack(*[getattr(msg, f) for f in self.fields])
+        return frame_v2(payload, tx.seq, tx.srcSystem, tx.srcComponent, self.msgid, self.crc_extra)
+
+    def frame_args(self, args: tuple, tx: mavlink.MAVLink) -> bytes:
+        """``frame`` of the message these constructor arguments would build, without building it."""
+        payload = self.pack(*[args[j] for j in self.from_args])
         return frame_v2(payload, tx.seq, tx.srcSystem, tx.srcComponent, self.msgid, self.crc_extra)
 
 
@@ -134,6 +145,17 @@ class Codec:
             buf = bytes(msg.pack(tx))
         else:
             buf = ft.frame(msg, tx)
+        tx.seq = (tx.seq + 1) % 256
+        return buf
+
+    def encode_args(self, cls: type[MAVLinkMessage], args: tuple) -> bytes:
+        """``encode(cls(*args))``, the message not built where ``encode`` would not pack it with pymavlink
+        (the SITL's two 10 Hz streams: object and ``pack`` were a third of its telemetry's time)."""
+        tx = self._tx
+        ft = _ENCODE_FAST.get(cls.id)
+        if ft is None or tx.signing.sign_outgoing or ft.cls is not cls or not self.fast:
+            return self.encode(cls(*args))
+        buf = ft.frame_args(args, tx)
         tx.seq = (tx.seq + 1) % 256
         return buf
 

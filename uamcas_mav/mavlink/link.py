@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 from uamcas_mav.mavlink.codec import Codec
-from uamcas_mav.mavlink.endpoint import Endpoint
+from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
 from uamcas_mav.mavlink.stream import StreamLink
 from uamcas_mav.mavlink.udp import Handler, UdpLink
 
 Link = UdpLink | StreamLink
 
 
-def open_link(endpoint: Endpoint, codec: Codec, handler: Handler, name: str) -> Link:
+def open_link(endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait: bool = False) -> Link:
+    """``busy_wait`` (UDP only, ``UdpLink``): poll for the next datagram a while after each instead of sleeping."""
     if endpoint.kind in ("udpin", "udpout"):
-        return UdpLink(endpoint, codec, handler, name)
+        return UdpLink(endpoint, codec, handler, name, busy_wait=busy_wait)
+    if busy_wait:
+        raise EndpointError(f"{endpoint}: busy-waiting is for UDP links")
     return StreamLink(endpoint, codec, handler, name)

@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import logging
 import socket
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -24,6 +25,9 @@ _log = logging.getLogger(__name__)
 RCVBUF_BYTES = 8 << 20  # asked for; Linux caps it at net.core.rmem_max
 MAX_BURST = 500  # datagrams per wake-up: bounds how old the first of a burst is at its step (~20 ms)
 MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: within a path MTU of 1,500
+#: ``busy_wait``: how long after a datagram the loop keeps polling for the next before it may sleep; a
+#: lockstep peer's turn takes ~0.2-0.5 ms, so the pair stays awake through a flight and idles after it
+BUSY_WAIT_S = 0.005
 
 
 def port_kernel_drops(port: int) -> int | None:
@@ -52,7 +56,9 @@ class UdpLink:
     a datagram). A lockstep step's telemetry and its TIMESYNC go out as one datagram, not five.
     """
 
-    def __init__(self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str) -> None:
+    def __init__(
+        self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait: bool = False
+    ) -> None:
         if endpoint.kind not in ("udpin", "udpout"):
             raise EndpointError(f"{endpoint}: only UDP links are supported here")
         self.endpoint = endpoint
@@ -68,6 +74,8 @@ class UdpLink:
         #: udpin: a datagram from an address other than the peer's, before it is dropped (an alert's chance)
         self.on_foreign: Callable[[bytes, tuple[str, int]], None] | None = None
         self._corked: list[bytes] | None = None
+        self._heard: asyncio.Event | None = asyncio.Event() if busy_wait else None
+        self._poller: asyncio.Task[None] | None = None
 
     async def __aenter__(self) -> UdpLink:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -82,9 +90,15 @@ class UdpLink:
             self.peer = sock.getpeername()
         self._sock = sock
         asyncio.get_running_loop().add_reader(sock.fileno(), self.read_ready)
+        if self._heard is not None:
+            self._poller = asyncio.create_task(self._keep_polling(), name=f"{self.name} busy-wait")
         return self
 
     async def __aexit__(self, *exc: object) -> None:
+        if self._poller is not None:
+            self._poller.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._poller
         drops = self.kernel_drops()
         if drops is not None:
             self.stats["kernel_drops"] = drops  # kept: the socket's counter goes with it
@@ -113,8 +127,28 @@ class UdpLink:
                 self.stats["recv_errors"] += 1
                 break
             self._received(data, addr)
+        if self._heard is not None:
+            self._heard.set()
         if self.on_burst is not None:
             self.on_burst()
+
+    async def _keep_polling(self) -> None:
+        """``busy_wait``: after each datagram, a task that is always ready keeps the loop polling (its
+        select then never sleeps) for ``BUSY_WAIT_S``: a reply within that costs no wake-up. A lockstep
+        pair on two processors (``uamcas run --busy-wait``) spends most of a handshake's wait on the
+        wake-ups otherwise (on a VM, one across processors is a hypervisor exit); this burns the
+        processor for it, so the pair must not share one."""
+        heard = self._heard
+        assert heard is not None
+        while True:
+            await heard.wait()
+            heard.clear()
+            until = time.monotonic() + BUSY_WAIT_S
+            while time.monotonic() < until:
+                await asyncio.sleep(0)
+                if heard.is_set():
+                    heard.clear()
+                    until = time.monotonic() + BUSY_WAIT_S
 
     @property
     def local_port(self) -> int:

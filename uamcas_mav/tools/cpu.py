@@ -1,10 +1,13 @@
-"""One processor for a lockstep pair: the SITL and the daemon it waits on.
+"""Processors for a lockstep pair: the SITL and the daemon it waits on.
 
 The two run strictly one at a time (each waits for the other's datagram), so a second processor
 buys them nothing, and costs a wake-up across processors at every handshake: on a VM an
 inter-processor interrupt, a hypervisor exit and a cold cache. On one processor the same wake-up is
 a context switch. Measured here (bench/README.md, issue 9): the 10-intruder flight's lockstep loop
 156x on one processor against 132x spread over two. Pinned only while the flight runs, then put back.
+
+With ``--busy-wait`` the pair never sleeps, so there is no wake-up to save: each gets a processor of
+its own (``two_cpus``) and polls for the other's datagram.
 """
 
 from __future__ import annotations
@@ -38,24 +41,64 @@ def one_cpu(*pids: int) -> Iterator[int | None]:
 
     Nothing is changed where the process may already use a single processor (a campaign worker given
     its own, ``pin_worker``) or where affinity cannot be set; yields the processor, or None."""
+    cpus = _choose(1)
+    if cpus is None:
+        yield None
+        return
+    with _pinned({tid: cpus[0] for tid in [*_threads(os.getpid()), *(t for p in pids for t in _threads(p))]}):
+        yield cpus[0]
+
+
+@contextlib.contextmanager
+def two_cpus(*pids: int) -> Iterator[tuple[int, int] | None]:
+    """This process on the processor it runs on, ``pids`` (every thread of each) on another, for the
+    block: a pair that busy-waits for each other's datagrams (``uamcas run --busy-wait``) must never
+    share one, where each would spin through the time the other needs. Yields (this one's, theirs), or
+    None where fewer than two processors are allowed or affinity cannot be set (nothing changed)."""
+    cpus = _choose(2)
+    if cpus is None:
+        yield None
+        return
+    mine, theirs = cpus
+    assign = {tid: mine for tid in _threads(os.getpid())}
+    assign.update({tid: theirs for p in pids for tid in _threads(p)})
+    with _pinned(assign):
+        yield mine, theirs
+
+
+def allowed_cpus() -> set[int]:
+    """The processors this process may run on (all of them where that cannot be asked)."""
+    try:
+        return os.sched_getaffinity(0)
+    except (AttributeError, OSError):
+        return set(range(os.cpu_count() or 1))
+
+
+def _choose(n: int) -> tuple[int, ...] | None:
+    """``n`` (1 or 2) allowed processors, the one this process runs on first; None where only one is."""
     try:
         allowed = os.sched_getaffinity(0)
     except (AttributeError, OSError):
-        yield None
-        return
-    if len(allowed) <= 1:
-        yield None
-        return
+        return None
+    if len(allowed) < 2:  # one processor: nothing to choose (a campaign worker's own, or the machine's)
+        return None
     cpu = current_cpu()
     if cpu not in allowed:
         cpu = min(allowed)
+    return (cpu, *sorted(allowed - {cpu})[: n - 1])
+
+
+@contextlib.contextmanager
+def _pinned(assign: dict[int, int]) -> Iterator[None]:
+    """Each thread on its processor for the block, then back to what this process may use."""
+    allowed = os.sched_getaffinity(0)
     pinned: list[int] = []
     try:
-        for tid in [*_threads(os.getpid()), *(t for p in pids for t in _threads(p))]:
+        for tid, cpu in assign.items():
             with contextlib.suppress(OSError):  # a thread that ended meanwhile
                 os.sched_setaffinity(tid, {cpu})
                 pinned.append(tid)
-        yield cpu
+        yield
     finally:
         for tid in pinned:
             with contextlib.suppress(OSError):

@@ -34,13 +34,15 @@ from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
+from uamcas_mav.mavlink.udp import BUSY_WAIT_S
 from uamcas_mav.scenario import Scenario, load_scenario
-from uamcas_mav.tools.cpu import one_cpu
+from uamcas_mav.tools.cpu import allowed_cpus, one_cpu, two_cpus
 from uamcas_mav.tools.fasttime import energy_kwh
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 from uamcas_mav.tools.stacks import STACKS
 
 SITL_DT_S = 0.05
+_log = logging.getLogger("sitl")  # the run's own lines, in sitl.log beside the SITL's
 MAX_FLIGHT_S = 4000.0
 
 
@@ -67,6 +69,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "daemon's events, stats and .tlog, truth.jsonl); default: a new temporary folder",
     )
     p.add_argument("--mqtt", default=None, metavar="URL", help="the daemon publishes its events to this broker")
+    p.add_argument(
+        "--busy-wait",
+        action="store_true",
+        help="--mode mavlink: the SITL and the daemon each on a processor of its own, polling for the other's "
+        "datagrams instead of sleeping: faster where two processors are free, and keeps both busy for the flight",
+    )
     p.add_argument(
         "--plot", action="store_true", help="--mode mavlink: also write flight.png and flight.kml (uamcas plot)"
     )
@@ -110,9 +118,11 @@ def fly(
     gcs: str | None = None,
     mqtt: str | None = None,
     islands_dir: Path | None = None,
+    busy_wait: bool = False,
 ) -> dict[str, Any]:
     """Fly and measure. ``speedup`` 0: as fast as the lockstep allows; N: no faster than N x real time
-    (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``)."""
+    (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``). ``busy_wait``: the pair
+    on two processors, polling (``tools/cpu.py``); with one processor allowed, as without it."""
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix="uamcas-run-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -123,6 +133,9 @@ def fly(
         links["gcs"] = parse_endpoint(gcs)
     duration_s = scenario.departure_s + 1200.0 + MAX_FLIGHT_S
     with _logging_to(work / "sitl.log", "sitl"):
+        if busy_wait and len(allowed_cpus()) < 2:
+            _log.warning("--busy-wait needs two processors and this process may use one: the pair shares it, asleep")
+            busy_wait = False
         if cas:
             daemon = _start(
                 [
@@ -142,13 +155,17 @@ def fly(
                     str(scenario.sensor.range_m),
                     *(["--mqtt", mqtt] if mqtt else []),
                     *(["--islands", str(islands_dir)] if islands_dir else []),
+                    *(["--busy-wait"] if busy_wait else []),
                 ],
                 work / "daemon.log",
             )
             try:
                 sitl = _sitl(islands, scenario, configuration, seed, links, speedup)  # while the daemon starts
+                sitl.busy_wait_s = BUSY_WAIT_S if busy_wait else 0.0
                 _wait_listening(work / "daemon.log", daemon)
-                with one_cpu(daemon.pid):  # the pair runs one at a time: one processor, no cross-CPU wake-ups
+                # the pair runs one at a time: one processor, no cross-CPU wake-ups; busy-waiting, two
+                with (two_cpus(daemon.pid) if busy_wait else one_cpu(daemon.pid)) as cpus:
+                    _log.info("lockstep pair on processor(s) %s%s", cpus, ", busy-waiting" if busy_wait else "")
                     asyncio.run(sitl.run(duration_s))
             finally:
                 stop(daemon)
@@ -352,7 +369,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         work = args.workdir or Path(tempfile.mkdtemp(prefix="uamcas-run-"))
         result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt,
-                     workdir=work)  # fmt: skip
+                     workdir=work, busy_wait=args.busy_wait)  # fmt: skip
         if args.plot:
             from uamcas_mav.tools.plot import plot_run
 

@@ -1,0 +1,79 @@
+"""Busy-waiting (``uamcas run --busy-wait``): a link that polls for a while after each datagram and then
+sleeps again, and a clear refusal on a link it cannot poll (the pair's two processors:
+``test_cpu_pinning``; the same flight: ``test_run_e2e``)."""
+
+from __future__ import annotations
+
+import asyncio
+import selectors
+import socket
+import subprocess
+import sys
+import time
+
+from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.mavlink.udp import BUSY_WAIT_S, UdpLink
+from uamcas_mav.tools.processes import free_udp_port
+
+
+class RecordingSelector(selectors.DefaultSelector):
+    """The event loop's selector, noting when it was asked to wait and for how long."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple[float, float | None]] = []
+
+    def select(self, timeout: float | None = None):  # type: ignore[no-untyped-def]
+        self.calls.append((time.monotonic(), timeout))
+        return super().select(timeout)
+
+
+def _selects_around_a_datagram(busy_wait: bool) -> tuple[float, list[tuple[float, float | None]]]:
+    """One datagram into a link; when it was handled, and every select of the loop after it."""
+    selector = RecordingSelector()
+    loop = asyncio.SelectorEventLoop(selector)
+    port = free_udp_port()
+    handled: list[float] = []
+
+    async def main() -> None:
+        link = UdpLink(parse_endpoint(f"udpin:127.0.0.1:{port}"), Codec(1, 196), lambda m, _: None, "master",
+                       busy_wait=busy_wait)  # fmt: skip
+        link.on_burst = lambda: handled.append(time.monotonic())
+        async with link:
+            await asyncio.sleep(0.05)
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
+                tx.sendto(Codec(1, 1).encode(Codec(1, 1).mav.heartbeat_encode(2, 3, 0, 0, 4)), ("127.0.0.1", port))
+                await asyncio.sleep(BUSY_WAIT_S + 0.1)
+
+    try:
+        loop.run_until_complete(main())
+    finally:
+        loop.close()
+    assert len(handled) == 1
+    return handled[0], [c for c in selector.calls if c[0] >= handled[0]]
+
+
+def test_a_busy_link_polls_for_its_window_after_a_datagram_then_sleeps_again() -> None:
+    handled, calls = _selects_around_a_datagram(busy_wait=True)
+    window = [timeout for at, timeout in calls if at < handled + BUSY_WAIT_S * 0.8]
+    assert len(window) >= 20 and all(t == 0 for t in window)  # polled: never asked to sleep in the window
+    after = [timeout for at, timeout in calls if at >= handled + BUSY_WAIT_S]
+    asleep = [i for i, t in enumerate(after) if t is None or t > 0.05]  # until the test's own timer
+    assert asleep and asleep[0] <= 20  # a few polls late at most (the window starts when the poller runs)
+    assert sum(t == 0 for t in after[asleep[0] :]) <= 5  # and not polling any more
+
+
+def test_a_link_without_busy_wait_sleeps_between_datagrams() -> None:
+    _, calls = _selects_around_a_datagram(busy_wait=False)
+    polls = sum(timeout == 0 for _, timeout in calls)  # the loop's own ready callbacks: a few
+    assert len(calls) < 20 and polls <= 5
+
+
+def test_the_daemon_refuses_to_busy_wait_on_a_stream_link() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "uamcas_mav", "daemon", "--master", "tcp:127.0.0.1:5760", "--config", "multicopter",
+         "--busy-wait"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode != 0 and "--busy-wait polls a UDP link" in out.stderr, out.stderr[-500:]
