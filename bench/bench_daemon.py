@@ -19,7 +19,10 @@ at 10 Hz in cruise, and N background tracks at 10 Hz each (far off, no threat), 
    and ``--require-signing``, every frame signed (fresh ones: a frame sent twice is a replay), and the
    daemon's count of the frames whose signature it verified.
 
-Run: .venv/bin/python bench/bench_daemon.py [--trials 20]
+Run: .venv/bin/python bench/bench_daemon.py [--trials 20] [--busy-wait]
+
+``--busy-wait``: the daemon started with ``--busy-wait`` (it polls its link for 5 ms after each datagram,
+which with 1,000 tracks at 10 Hz keeps it polling: a processor of its own).
 """
 
 from __future__ import annotations
@@ -139,14 +142,14 @@ def cpu_s(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run(n_tracks: int, trials: int, work: Path, ingest: bool) -> dict:
+def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = False) -> dict:
     islands = load_islands()
     frame = islands.geography.frame
     origin = (frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_amsl_m)
     port = free_udp_port()
     logs = work / f"daemon-{n_tracks}"
     args = ["daemon", "--master", f"udpin:127.0.0.1:{port}", "--config", "multicopter", "--log-dir", str(logs)]
-    args += ["--islands", str(fast_islands(work / "islands"))]
+    args += ["--islands", str(fast_islands(work / "islands"))] + (["--busy-wait"] if busy_wait else [])
     with (work / f"daemon-{n_tracks}.log").open("w") as fh:
         proc = start_uamcas(args, fh)
     time.sleep(2.0)
@@ -319,6 +322,7 @@ def main() -> None:
     p.add_argument("--tracks", type=int, nargs="+", default=[10, 1000], help="background track counts")
     p.add_argument("--no-ingest", action="store_true", help="latency only (ingest runs with the largest count)")
     p.add_argument("--signed", action="store_true", help="the signed ingest only (item 4 above)")
+    p.add_argument("--busy-wait", action="store_true", help="the daemon polls its link, not sleeping")
     a = p.parse_args()
     print(machine())
     work = Path(tempfile.mkdtemp(prefix="uamcas-bench-daemon-"))
@@ -326,7 +330,7 @@ def main() -> None:
         print(json.dumps(ingest_signed(work)))
         return
     top = max(a.tracks)
-    rows = [run(n, a.trials, work, ingest=n == top and not a.no_ingest) for n in a.tracks]
+    rows = [run(n, a.trials, work, ingest=n == top and not a.no_ingest, busy_wait=a.busy_wait) for n in a.tracks]
     for r in rows:
         print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}))
 

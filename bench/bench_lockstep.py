@@ -3,7 +3,10 @@ and the CAS daemon as separate processes, every step acknowledged — timed as a
 (the multicopter's head-on drone) with 0, 1, 10 and 100 intruders (the head-on one and others
 crossing L1 1 km apart, as ``bench_campaign.with_intruders``; 0: the route's reference flight).
 
-    .venv/bin/python bench/bench_lockstep.py [--counts 0 1 10 100] [--timeout 600]
+    .venv/bin/python bench/bench_lockstep.py [--counts 0 1 10 100] [--busy-wait 10 ...] [--timeout 600]
+
+``--busy-wait N ...``: those counts flown a second time with ``uamcas run --busy-wait`` (the pair on a
+processor each, polling instead of sleeping; needs two free processors to mean anything).
 
 Prints the machine, then per count: simulated flight seconds, wall seconds of the whole command
 (start-up, the truth file and the metrics included) and their ratio, and the lockstep's own speed
@@ -52,23 +55,26 @@ def scenario_with(n: int, tmp: Path) -> Path:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--counts", type=int, nargs="+", default=[0, 1, 10, 100])
+    ap.add_argument("--busy-wait", type=int, nargs="*", default=[], metavar="N", help="also fly these busy-waiting")
     ap.add_argument("--timeout", type=float, default=600.0, help="per run, s")
     args = ap.parse_args()
     print(machine())
+    runs = [(n, False) for n in args.counts] + [(n, True) for n in args.busy_wait]
     with tempfile.TemporaryDirectory() as tmp:
-        for n in args.counts:
+        for n, busy in runs:
+            label = f"{n:4d} intruders{', busy-waiting' if busy else ''}"
             path = scenario_with(n, Path(tmp))
-            out, work = Path(tmp) / f"r{n}.json", Path(tmp) / f"w{n}"
+            out, work = Path(tmp) / f"r{n}{busy}.json", Path(tmp) / f"w{n}{busy}"
             cmd = [sys.executable, "-m", "uamcas_mav", "run", str(path), "--config", "multicopter", "--json", str(out),
-                   "--workdir", str(work)]  # fmt: skip
+                   "--workdir", str(work), *(["--busy-wait"] if busy else [])]  # fmt: skip
             t = time.perf_counter()
             try:
                 subprocess.run(cmd, cwd=ROOT, check=True, timeout=args.timeout, capture_output=True, text=True)
             except subprocess.TimeoutExpired:
-                print(f"{n:4d} intruders: gave up after {args.timeout:.0f} s")
+                print(f"{label}: gave up after {args.timeout:.0f} s")
                 continue
             except subprocess.CalledProcessError as e:
-                print(f"{n:4d} intruders: uamcas run exited {e.returncode}: {e.stderr.strip().splitlines()[-1:]}")
+                print(f"{label}: uamcas run exited {e.returncode}: {e.stderr.strip().splitlines()[-1:]}")
                 continue
             wall = time.perf_counter() - t
             sim = json.loads(out.read_text())["flight_time_s"]
@@ -81,7 +87,7 @@ def main() -> int:
                 sitl_us, daemon_us = 1e6 * float(loop[3]) / n_hs, 1e6 * daemon_cpu / n_hs
                 lockstep = (f"; the lockstep loop {loop[2]}x ({n_hs} handshakes, {1e6 * wall_loop / n_hs:.0f} us each: "
                             f"SITL CPU {sitl_us:.0f} us, daemon CPU {daemon_us:.0f} us)")
-            print(f"{n:4d} intruders: {sim:7.1f} sim s in {wall:6.2f} wall s = {sim / wall:5.0f}x real time "
+            print(f"{label}: {sim:7.1f} sim s in {wall:6.2f} wall s = {sim / wall:5.0f}x real time "
                   f"(the whole command){lockstep}")  # fmt: skip
     return 0
 

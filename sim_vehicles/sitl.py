@@ -226,11 +226,16 @@ class Sitl:
         assert self._selector is not None
         now = time.monotonic()
         end, poll_until = now + self.lockstep_timeout_s, now + self.busy_wait_s
+        links = list(self.links.values())
+        while self._awaiting and now < poll_until:  # busy-waiting: each socket read in turn, no select
+            for link in links:
+                link.read_ready()
+            now = time.monotonic()
         while self._awaiting:
             now = time.monotonic()
             if now >= end:
                 return
-            for key, _ in self._selector.select(0 if now < poll_until else end - now):
+            for key, _ in self._selector.select(end - now):
                 key.data.read_ready()
 
     async def _answers_through_the_loop(self) -> None:

@@ -118,10 +118,12 @@ class UdpLink:
         sock = self._sock
         if sock is None:
             return
-        for _ in range(MAX_BURST):
+        for n in range(MAX_BURST):
             try:
                 data, addr = sock.recvfrom(65536)
             except BlockingIOError:
+                if n == 0:
+                    return  # nothing waited (a busy-wait's poll): no burst
                 break
             except OSError:  # e.g. ICMP port unreachable on a connected socket: the peer is not up yet
                 self.stats["recv_errors"] += 1
@@ -145,10 +147,11 @@ class UdpLink:
             heard.clear()
             until = time.monotonic() + BUSY_WAIT_S
             while time.monotonic() < until:
-                await asyncio.sleep(0)
+                self.read_ready()  # itself: through the loop's select and a callback, a poll costs twice as much
                 if heard.is_set():
                     heard.clear()
                     until = time.monotonic() + BUSY_WAIT_S
+                await asyncio.sleep(0)
 
     @property
     def local_port(self) -> int:
