@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
@@ -77,3 +78,11 @@ def test_the_daemon_refuses_to_busy_wait_on_a_stream_link() -> None:
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert out.returncode != 0 and "--busy-wait polls a UDP link" in out.stderr, out.stderr[-500:]
+
+
+def test_run_refuses_to_busy_wait_where_nothing_would_poll() -> None:
+    scenario = str(Path(__file__).resolve().parents[1] / "scenarios/airborne/05_drone_headon_predictable.toml")
+    for extra in (["--no-cas"], ["--mode", "inprocess"], ["--stack", "px4"]):
+        out = subprocess.run([sys.executable, "-m", "uamcas_mav", "run", scenario, "--config", "multicopter",
+                              "--busy-wait", *extra], capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert out.returncode != 0 and "--busy-wait is for the built-in SITL's lockstep" in out.stderr, extra

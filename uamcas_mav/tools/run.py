@@ -133,6 +133,9 @@ def fly(
         links["gcs"] = parse_endpoint(gcs)
     duration_s = scenario.departure_s + 1200.0 + MAX_FLIGHT_S
     with _logging_to(work / "sitl.log", "sitl"):
+        if busy_wait and not cas:
+            _log.warning("--busy-wait: no daemon to poll for without CAS (the companion is in process): ignored")
+            busy_wait = False
         if busy_wait and len(allowed_cpus()) < 2:
             _log.warning("--busy-wait needs two processors and this process may use one: the pair shares it, asleep")
             busy_wait = False
@@ -352,6 +355,9 @@ def main(args: argparse.Namespace) -> int:
     islands = load_islands()
     if args.mode == "inprocess" and args.stack is not None:
         raise UamcasError("--stack flies over MAVLink: it takes no --mode inprocess")
+    if args.busy_wait and (args.mode == "inprocess" or args.stack is not None or args.no_cas):
+        raise UamcasError("--busy-wait is for the built-in SITL's lockstep with the daemon (--mode mavlink, "
+                          "no --stack, no --no-cas)")  # fmt: skip
     if args.mode == "inprocess":
         from uamcas_mav.tools.fasttime import fly as fly_fast
 
