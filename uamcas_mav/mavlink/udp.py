@@ -135,8 +135,8 @@ class UdpLink:
             self.on_burst()
 
     async def _keep_polling(self) -> None:
-        """``busy_wait``: after each datagram, a task that is always ready keeps the loop polling (its
-        select then never sleeps) for ``BUSY_WAIT_S``: a reply within that costs no wake-up. A lockstep
+        """``busy_wait``: after each datagram, for ``BUSY_WAIT_S``, a task that reads the socket and yields
+        at once, so the loop never sleeps in its select: a reply within that costs no wake-up. A lockstep
         pair on two processors (``uamcas run --busy-wait``) spends most of a handshake's wait on the
         wake-ups otherwise (on a VM, one across processors is a hypervisor exit); this burns the
         processor for it, so the pair must not share one."""
@@ -147,7 +147,7 @@ class UdpLink:
             heard.clear()
             until = time.monotonic() + BUSY_WAIT_S
             while time.monotonic() < until:
-                self.read_ready()  # itself: through the loop's select and a callback, a poll costs twice as much
+                self.read_ready()  # itself: through the loop's select and a callback a poll cost twice as much
                 if heard.is_set():
                     heard.clear()
                     until = time.monotonic() + BUSY_WAIT_S
