@@ -165,3 +165,9 @@ def test_a_message_framed_from_its_arguments_is_the_message_encoded(data) -> Non
         args = tuple(getattr(msg, f) for f in type(msg).fieldnames)
         assert by_args.encode_args(type(msg), args) == by_msg.encode(type(msg)(*args))
     assert by_args.mav.seq == by_msg.mav.seq
+
+
+def test_arguments_without_the_extension_fields_take_the_constructors_defaults() -> None:
+    by_args, by_msg = Codec(1, 1), Codec(1, 1)
+    cls = mavlink.MAVLink_mission_current_message  # seq, then extensions (total, ...) defaulted
+    assert by_args.encode_args(cls, (5,)) == by_msg.encode(cls(5))

@@ -153,8 +153,8 @@ class Codec:
         (the SITL's two 10 Hz streams: object and ``pack`` were a third of its telemetry's time)."""
         tx = self._tx
         ft = _ENCODE_FAST.get(cls.id)
-        if ft is None or tx.signing.sign_outgoing or ft.cls is not cls or not self.fast:
-            return self.encode(cls(*args))
+        if ft is None or tx.signing.sign_outgoing or ft.cls is not cls or not self.fast or len(args) != len(ft.order):
+            return self.encode(cls(*args))  # (fewer arguments: extension fields a newer dialect added, defaulted)
         buf = ft.frame_args(args, tx)
         tx.seq = (tx.seq + 1) % 256
         return buf
