@@ -226,9 +226,8 @@ class Sitl:
         assert self._selector is not None
         now = time.monotonic()
         end, poll_until = now + self.lockstep_timeout_s, now + self.busy_wait_s
-        links = list(self.links.values())
         while self._awaiting and now < poll_until:  # busy-waiting: each socket read in turn, no select
-            for link in links:
+            for link in self.links.values():
                 link.read_ready()
             now = time.monotonic()
         while self._awaiting:

@@ -109,7 +109,6 @@ class FrameBatch:
         keep = np.arange(width) < (end + 2)[:, None]
         return frames[keep].tobytes(), np.cumsum(end + 2)
 
-
     def encode_rows(self, rows: bytes, mav: mavlink.MAVLink) -> tuple[bytes, NDArray[np.int64]]:
         """``encode`` of payloads already packed back to back in wire layout (a few, frame by frame)."""
         if mav.signing.sign_outgoing:

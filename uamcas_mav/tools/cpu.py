@@ -66,21 +66,24 @@ def two_cpus(*pids: int) -> Iterator[tuple[int, int] | None]:
         yield mine, theirs
 
 
-def allowed_cpus() -> set[int]:
-    """The processors this process may run on (all of them where that cannot be asked)."""
+def _affinity() -> set[int] | None:
+    """The processors this process may run on; None where affinity cannot be asked (nor set)."""
     try:
         return os.sched_getaffinity(0)
     except (AttributeError, OSError):
-        return set(range(os.cpu_count() or 1))
+        return None
+
+
+def allowed_cpus() -> set[int]:
+    """The processors this process may run on (all of them where that cannot be asked)."""
+    allowed = _affinity()
+    return allowed if allowed is not None else set(range(os.cpu_count() or 1))
 
 
 def _choose(n: int) -> tuple[int, ...] | None:
     """``n`` (1 or 2) allowed processors, the one this process runs on first; None where only one is."""
-    try:
-        allowed = os.sched_getaffinity(0)
-    except (AttributeError, OSError):
-        return None
-    if len(allowed) < 2:  # one processor: nothing to choose (a campaign worker's own, or the machine's)
+    allowed = _affinity()
+    if allowed is None or len(allowed) < 2:  # nothing to choose (a campaign worker's own, or the machine's)
         return None
     cpu = current_cpu()
     if cpu not in allowed:
@@ -111,7 +114,7 @@ def pin_worker(counter: object) -> None:
     with counter.get_lock():  # type: ignore[attr-defined]
         k = counter.value  # type: ignore[attr-defined]
         counter.value += 1  # type: ignore[attr-defined]
-    with contextlib.suppress(AttributeError, OSError):
-        allowed = sorted(os.sched_getaffinity(0))
-        if len(allowed) > 1:
+    allowed = sorted(_affinity() or ())
+    if len(allowed) > 1:
+        with contextlib.suppress(OSError):
             os.sched_setaffinity(0, {allowed[k % len(allowed)]})

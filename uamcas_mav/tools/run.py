@@ -163,8 +163,8 @@ def fly(
                 work / "daemon.log",
             )
             try:
-                sitl = _sitl(islands, scenario, configuration, seed, links, speedup)  # while the daemon starts
-                sitl.busy_wait_s = BUSY_WAIT_S if busy_wait else 0.0
+                sitl = _sitl(islands, scenario, configuration, seed, links, speedup,  # while the daemon starts
+                             busy_wait_s=BUSY_WAIT_S if busy_wait else 0.0)  # fmt: skip
                 _wait_listening(work / "daemon.log", daemon)
                 # the pair runs one at a time: one processor, no cross-CPU wake-ups; busy-waiting, two
                 with (two_cpus(daemon.pid) if busy_wait else one_cpu(daemon.pid)) as cpus:
@@ -193,12 +193,13 @@ def write_run_json(work: Path, scenario_path: Path, name: str, configuration: st
 
 
 def _sitl(
-    islands: Islands, scenario: Scenario, configuration: str, seed: int, links: dict[str, Endpoint], speedup: float
+    islands: Islands, scenario: Scenario, configuration: str, seed: int, links: dict[str, Endpoint], speedup: float,
+    busy_wait_s: float = 0.0,
 ) -> Sitl:
     """The SITL runs in this process (the daemon in its own): no second start-up, and the truth is
     measured from memory rather than read back from the file it is also written to."""
     sitl = Sitl(islands, scenario, configuration, seed=seed, links=links, speedup=speedup or math.inf,
-                dt_s=SITL_DT_S, lockstep_peers=("cas",))  # fmt: skip
+                dt_s=SITL_DT_S, lockstep_peers=("cas",), busy_wait_s=busy_wait_s)  # fmt: skip
     sitl.until_landed = True
     return sitl
 
