@@ -6,8 +6,14 @@ at 10 Hz in cruise, and N background tracks at 10 Hz each (far off, no threat), 
 1. Latency: a trusted track (observed for longer than the 3 s DETECT window, 80 m outside the caution
    envelope) is moved 100 m, inside it, by one ADSB_VEHICLE (within what the jump gate lets a track
    move in 0.1 s: 1.5 x 25 m/s x 0.1 s + 150 m); the time from sending that datagram to
-   receiving the daemon's first guided command (DO_SET_MODE GUIDED), both stamped with
-   ``perf_counter`` in this process. The bench ACKs the commands, moves the track out, ACKs the
+   receiving the daemon's first guided command (DO_SET_MODE GUIDED), measured twice:
+   - *on the wire*: the system clock read just before the trigger's ``send`` and the kernel's
+     receive time stamp of the command's datagram on this socket (SO_TIMESTAMPNS): the daemon's
+     latency alone, loopback included;
+   - *in the bench* (the figure of earlier sessions): ``perf_counter`` before the trigger is encoded
+     and when this process's receiving thread has the command, which adds the bench's own encoding
+     and the wake-up of its thread (0.1-0.3 ms on this VM).
+   The bench ACKs the commands, moves the track out, ACKs the
    resume and repeats. To make a trial take ~2 s instead of ~20 s, the daemon runs with a copy of
    the islands in which the de-escalation holds (clear_hold_s, recovery_s) are 0.5 s; the path
    from datagram to command is the same code.
@@ -34,6 +40,7 @@ import math
 import os
 import shutil
 import socket
+import struct
 import sys
 import tempfile
 import threading
@@ -58,6 +65,10 @@ FLAGS = (
     M.ADSB_FLAGS_VALID_COORDS | M.ADSB_FLAGS_VALID_ALTITUDE | M.ADSB_FLAGS_VALID_HEADING | M.ADSB_FLAGS_VALID_VELOCITY
 )
 CRUISE_ALT_M = 304.8
+#: Linux's SO_TIMESTAMPNS (asm-generic/socket.h; the socket module does not name it): each datagram
+#: received carries the kernel's receive time, a struct timespec on CLOCK_REALTIME
+SO_TIMESTAMPNS = 35
+_TIMESPEC = struct.Struct("@qq")
 
 
 class FakeAutopilot:
@@ -72,25 +83,32 @@ class FakeAutopilot:
         self.alt_mm = round((alt0 + CRUISE_ALT_M) * 1000)
         self.t_ms = 0
         self.mode = 3  # ArduCopter AUTO; DO_SET_MODE changes it, HEARTBEAT reports it
-        self.commands: list[tuple[float, object]] = []  # (perf_counter at receipt, message)
+        #: (perf_counter when the receiving thread had it, the kernel's receive time in ns, message)
+        self.commands: list[tuple[float, int, object]] = []
         self._stop = False
         self._rx = threading.Thread(target=self._receive, daemon=True)
         self._rx.start()
 
     def _receive(self) -> None:
         self.sock.settimeout(0.2)
+        self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         codec = Codec(255, 0)
         while not self._stop:
             try:
-                data = self.sock.recv(65536)
+                data, anc, _, _ = self.sock.recvmsg(65536, 64)
             except (TimeoutError, ConnectionRefusedError):
                 continue
             now = time.perf_counter()
+            wire_ns = next(
+                (s * 1_000_000_000 + ns for lvl, kind, d in anc if (lvl, kind) == (socket.SOL_SOCKET, SO_TIMESTAMPNS)
+                 for s, ns in [_TIMESPEC.unpack(d[: _TIMESPEC.size])]),
+                0,
+            )  # fmt: skip
             for m in codec.decode(data):
                 if m.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
                     if m.command == M.MAV_CMD_DO_SET_MODE:
                         self.mode = int(m.param2)
-                    self.commands.append((now, m))
+                    self.commands.append((now, wire_ns, m))
 
     def send(self, data: bytes) -> None:
         with contextlib.suppress(BlockingIOError, ConnectionRefusedError):  # flooding: the bench's own buffer
@@ -157,7 +175,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
     background = [ap.track(10_000 + i, 20_000 + (i // 50) * 200, -10_000 + (i % 50) * 400) for i in range(n_tracks)]
     trial_id = 500
     state = {"phase": "settle", "since": time.perf_counter(), "trigger": 0.0, "tick": 0}
-    latencies: list[float] = []
+    latencies: list[tuple[float, float]] = []  # (on the wire, in the bench), ms
     rss: list[float] = []
     next_tick = time.perf_counter()
     bar = tqdm(total=trials, desc=f"latency, {n_tracks} tracks", unit="trial")
@@ -182,7 +200,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
             phase = state["phase"]
             new = ap.commands[seen:]
             seen = len(ap.commands)
-            for _, m in new:
+            for _, _, m in new:
                 ap.ack(m.command)
             if phase == "settle":  # the trial track, trusted outside caution (1,670 m), 1,750 m ahead
                 ap.send(ap.track(trial_id, 1750.0, 0.0))
@@ -190,12 +208,17 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
                     state.update(phase="armed")
             elif phase == "armed":
                 state["trigger"] = time.perf_counter()
-                ap.send(ap.track(trial_id, 1650.0, 0.0))  # inside the 1,670 m caution envelope
+                trigger = ap.track(trial_id, 1650.0, 0.0)  # inside the 1,670 m caution envelope
+                state["trigger_ns"] = time.time_ns()  # the kernel stamps receipts on this clock
+                ap.send(trigger)
                 state.update(phase="wait", since=state["trigger"])
             elif phase == "wait":
-                guided = [t for t, m in new if m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 4]
+                guided = [(t, ns) for t, ns, m in new if m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 4]
                 if guided:
-                    latencies.append((guided[0] - state["trigger"]) * 1e3)
+                    t, ns = guided[0]
+                    if not ns:
+                        raise RuntimeError("the kernel gave no receive time stamp (SO_TIMESTAMPNS)")
+                    latencies.append(((ns - state["trigger_ns"]) / 1e6, (t - state["trigger"]) * 1e3))
                     bar.update(1)
                     state.update(phase="clear", since=time.perf_counter())
                 elif age > 3.0:
@@ -203,7 +226,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
                 else:
                     ap.send(ap.track(trial_id, 1650.0, 0.0))
             elif phase == "clear":  # the track is gone; wait for the resume and the quiet sky
-                if any(m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 3 for _, m in new):
+                if any(m.command == M.MAV_CMD_DO_SET_MODE and int(m.param2) == 3 for _, _, m in new):
                     state.update(phase="cool", since=time.perf_counter())
                 elif age > 15.0:
                     raise RuntimeError(f"no resume (DO_SET_MODE AUTO) within 15 s of the track leaving; "
@@ -213,14 +236,11 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
                 state.update(phase="settle", since=time.perf_counter())
         bar.close()
         result: dict = {"tracks": n_tracks, "trials": trials}
-        lat = np.array(latencies)
-        result.update(
-            latency_p50_ms=float(np.percentile(lat, 50)),
-            latency_p90_ms=float(np.percentile(lat, 90)),
-            latency_p99_ms=float(np.percentile(lat, 99)),
-            latency_max_ms=float(lat.max()),
-            rss_max_mb=max(rss),
-        )
+        for k, where in enumerate(("wire", "bench")):
+            lat = np.array([pair[k] for pair in latencies])
+            result.update({f"{where}_{q}_ms": round(float(np.percentile(lat, p)), 3)
+                           for q, p in (("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))})  # fmt: skip
+        result["rss_max_mb"] = max(rss)
         if ingest:
             result.update(ingest_rate(ap, proc.pid, port))
     finally:

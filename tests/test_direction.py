@@ -6,8 +6,12 @@ import math
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from uamcas_mav.core.direction import Direction, classify, intruder_has_right_of_way
+from uamcas_mav.core.direction import Direction, _wrap_pi, classify, intruder_has_right_of_way
+from uamcas_mav.geo.frame import course_of, wrap_pi
+from uamcas_mav.islands.manoeuvres import DirectionParams
 from uamcas_mav.scenario import load_scenario
 from uamcas_mav.tools.fasttime import fly
 
@@ -58,3 +62,23 @@ def test_shipped_ground_hold_scenario(islands) -> None:
         "DepartOnRoute route1 (ground delay 300 s)",
     ]
     assert result.ground_delay_s == 300.0 and result.destination == "V2"
+
+
+finite = st.floats(-1e5, 1e5, allow_nan=False)
+
+
+@settings(max_examples=500, deadline=None)
+@given(finite, finite, st.floats(0.0, 2 * math.pi), finite, finite)
+def test_classify_in_floats_is_the_array_arithmetic(x, y, course, ve, vn) -> None:
+    """``classify`` works in plain floats (an encounter's first step is on the decision's path); its
+    bearings are bit for bit those of ``geo.frame``'s array functions, which the rest of the core uses."""
+    for a, b in ((x, y), (ve, vn)):
+        assert _wrap_pi(math.atan2(a, b) % (2 * math.pi) - course) == float(wrap_pi(float(course_of(a, b)) - course))
+
+
+def test_classify_bearing_sign() -> None:
+    """The relative bearing is + to the right of the course, in (-pi, pi]."""
+    params = DirectionParams(stationary_speed_m_s=1.0, head_on_min_rad=math.radians(150), same_direction_max_rad=0.5)
+    assert classify(0.0, 100.0, 100.0, 0.0, 0.0, params).relative_bearing_rad == pytest.approx(math.pi / 4)
+    assert classify(0.0, -100.0, -100.0, 0.0, 0.0, params).relative_bearing_rad == pytest.approx(-3 * math.pi / 4)
+    assert classify(math.pi / 2, 0.0, -100.0, 0.0, 0.0, params).relative_bearing_rad == pytest.approx(math.pi / 2)

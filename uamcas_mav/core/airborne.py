@@ -414,10 +414,9 @@ class AirborneEngine:
         tid = int(T.track_id[i])
         if self._encounter is not None and self._encounter.track_id == tid:
             return self._encounter
-        rel = T.pos[i] + T.vel[i] * (now_s - T.t_obs[i]) - own.position()
-        geometry = classify(
-            own.course_rad, float(rel[0]), float(rel[1]), float(T.vel[i, 0]), float(T.vel[i, 1]), self._direction
-        )
+        dt = now_s - float(T.t_obs[i])
+        (x, y, _), (ve, vn, _) = T.pos3[:, i].tolist(), T.vel3[:, i].tolist()  # floats: numpy's arithmetic
+        geometry = classify(own.course_rad, x + ve * dt - own.x_m, y + vn * dt - own.y_m, ve, vn, self._direction)
         class_name = self._class_names[T.class_code_of(i)]
         rule = rule_for(class_name, geometry, self._cfg)
         return _Encounter(tid, class_name, geometry, rule, rule.tactical, now_s, "tactical")

@@ -11,8 +11,9 @@ import enum
 import math
 from dataclasses import dataclass
 
-from uamcas_mav.geo.frame import course_of, wrap_pi
 from uamcas_mav.islands.manoeuvres import DirectionParams
+
+_TWO_PI = 2 * math.pi
 
 
 class Direction(enum.Enum):
@@ -29,6 +30,12 @@ class Geometry:
     relative_bearing_rad: float  # + to the right of the ownship's course
 
 
+def _wrap_pi(angle_rad: float) -> float:
+    """``geo.frame.wrap_pi`` of one angle in plain floats (the same arithmetic): an encounter's first
+    step classifies it, on the path from the report to the command."""
+    return math.pi - (math.pi - angle_rad) % _TWO_PI
+
+
 def classify(
     own_course_rad: float,
     rel_x_m: float,
@@ -37,14 +44,14 @@ def classify(
     track_vn_m_s: float,
     params: DirectionParams,
 ) -> Geometry:
-    bearing = float(wrap_pi(float(course_of(rel_x_m, rel_y_m)) - own_course_rad))
+    bearing = _wrap_pi(math.atan2(rel_x_m, rel_y_m) % _TWO_PI - own_course_rad)
     ahead = abs(bearing) < math.pi / 2
     speed = math.hypot(track_ve_m_s, track_vn_m_s)
     if speed < params.stationary_speed_m_s:
         # A hovering drone has no course: ahead of us it closes like a head-on one.
         direction = Direction.HEAD_ON if ahead else (Direction.RIGHT if bearing > 0 else Direction.LEFT)
         return Geometry(direction, ahead, bearing)
-    dpsi = float(wrap_pi(float(course_of(track_ve_m_s, track_vn_m_s)) - own_course_rad))
+    dpsi = _wrap_pi(math.atan2(track_ve_m_s, track_vn_m_s) % _TWO_PI - own_course_rad)
     if abs(dpsi) >= params.head_on_min_rad:
         direction = Direction.HEAD_ON
     elif abs(dpsi) <= params.same_direction_max_rad:

@@ -366,7 +366,7 @@ class TrackTable:
 
     def class_code_of(self, i: int) -> int:
         """Majority class over the DETECT window (ties: the lower code, i.e. unknown first)."""
-        return int(self.class_codes[int(np.argmax(self.votes[i]))])
+        return int(self.class_codes[self.votes[i].argmax()])
 
     def row_of(self, track_id: int) -> int | None:
         i = int(np.searchsorted(self.track_id, track_id))
