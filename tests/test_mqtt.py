@@ -4,6 +4,7 @@ persisted outbox survives a daemon restart with its sequence numbers."""
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import json
 import os
@@ -210,3 +211,27 @@ def test_online_then_offline_on_a_clean_stop(tmp_path) -> None:
     states = [json.loads(p)["data"]["state"] for _, p, _ in sub.received]
     assert states[:2] == ["online", "offline"]
     assert took < 1.5  # said by the daemon itself, not the last will (which takes 3 s)
+
+
+def test_offline_even_when_stopped_while_saying_online(tmp_path) -> None:
+    """Stopped while its "online" is still in flight (a SIGTERM within milliseconds of connecting), the
+    publisher says "offline" all the same: a clean disconnect sends no last will, so the retained
+    "online" would outlive the daemon."""
+    with broker(tmp_path) as b:
+
+        async def stop_at_once() -> None:
+            pub = MqttPublisher(b.url, "sys9", None)
+            task = asyncio.create_task(pub.run())
+            while not pub.connected:  # connected: its "online" is being published
+                await asyncio.sleep(0)
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+
+        asyncio.run(stop_at_once())
+        sub = Subscriber(b.port, "uamcas/v1/sys9/status")  # what an operations centre sees afterwards
+        try:
+            wait_for(lambda: sub.received, 5, "the retained status")
+        finally:
+            sub.close()
+    assert [json.loads(p)["data"]["state"] for _, p, _ in sub.received] == ["offline"]

@@ -129,14 +129,16 @@ class MqttPublisher:
                     self.last_error = None
                     self.stats["connects"] += 1
                     _log.info("MQTT connected to %s:%d%s", self.host, self.port, " (TLS)" if self._tls else "")
-                    online = self._payload("status", float("nan"), {"state": "online"}, None)
-                    await client.publish(status, online, qos=1, retain=True, timeout=PUBACK_TIMEOUT_S)
-                    await client.subscribe(replay_topic(self.vehicle, REPLAY_REQUEST), qos=1)
-                    requests = asyncio.create_task(self._listen(client), name="mqtt-replay-requests")
-                    try:
+                    requests: asyncio.Task[None] | None = None
+                    try:  # from here on a stop says "offline": a clean disconnect sends no last will
+                        online = self._payload("status", float("nan"), {"state": "online"}, None)
+                        await client.publish(status, online, qos=1, retain=True, timeout=PUBACK_TIMEOUT_S)
+                        await client.subscribe(replay_topic(self.vehicle, REPLAY_REQUEST), qos=1)
+                        requests = asyncio.create_task(self._listen(client), name="mqtt-replay-requests")
                         await self._drain(client)
                     finally:
-                        requests.cancel()
+                        if requests is not None:
+                            requests.cancel()
                         with contextlib.suppress(aiomqtt.MqttError, asyncio.TimeoutError):
                             if asyncio.current_task().cancelling():  # type: ignore[union-attr]
                                 offline = self._payload("status", float("nan"), {"state": "offline"}, None)
