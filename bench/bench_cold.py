@@ -73,13 +73,15 @@ def engine_ready(islands: Islands, n_bg: int = 10) -> tuple[AirborneEngine, OwnS
     return engine, own, TrackBatch.of(one, 6.1, np.zeros(1), np.full(1, 1650.0), 304.8, 0.0, 0.0, 0.0, 1)
 
 
-def time_probe(trials: int) -> dict[str, list[float]]:
-    call = probe_call()
+def after_pauses(trials: int, prepare: Callable[[], Callable[[], None]]) -> dict[str, list[float]]:
+    """For each pause, asleep and spinning: ``prepare()`` (untimed, before the pause), then the call it
+    returns timed after the pause, ``trials`` times (microseconds)."""
     out: dict[str, list[float]] = {}
     for spin in (False, True):
         for p in PAUSES_S:
             ts = []
             for _ in range(trials):
+                call = prepare()
                 pause(p, spin)
                 t0 = time.perf_counter()
                 call()
@@ -88,24 +90,17 @@ def time_probe(trials: int) -> dict[str, list[float]]:
     return out
 
 
-def time_entry(trials: int) -> dict[str, list[float]]:
-    islands = load_islands()
-    out: dict[str, list[float]] = {}
-    for spin in (False, True):
-        for p in PAUSES_S:
-            ts = []
-            for _ in range(trials):
-                twin, engine = engine_ready(islands), engine_ready(islands)
-                twin[0].step(6.1, twin[1], twin[2])  # the same path just run: warm for a pause of 0
-                e, own, trigger = engine
-                pause(p, spin)
-                t0 = time.perf_counter()
-                result = e.step(6.1, own, trigger)
-                ts.append((time.perf_counter() - t0) * 1e6)
-                if not result.manoeuvres:
-                    raise RuntimeError("the entry step commanded nothing: the bench's encounter is broken")
-            out[f"{'spin' if spin else 'sleep'} {p * 1e3:g} ms"] = ts
-    return out
+def entry_prepared(islands: Islands) -> Callable[[], None]:
+    """A fresh engine one report short of its caution entry, right after a twin has run that entry
+    (so that a pause of 0 times the path warm); the call is the entry step."""
+    twin, (engine, own, trigger) = engine_ready(islands), engine_ready(islands)
+    twin[0].step(6.1, twin[1], twin[2])
+
+    def call() -> None:
+        if not engine.step(6.1, own, trigger).manoeuvres:
+            raise RuntimeError("the entry step commanded nothing: the bench's encounter is broken")
+
+    return call
 
 
 def main() -> None:
@@ -113,7 +108,10 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=30)
     a = ap.parse_args()
     print(machine())
-    for name, runs in (("probe", time_probe(a.trials)), ("entry step", time_entry(a.trials))):
+    probe, islands = probe_call(), load_islands()
+    runs_of = (("probe", lambda: probe), ("entry step", lambda: entry_prepared(islands)))
+    for name, prepare in runs_of:
+        runs = after_pauses(a.trials, prepare)
         print(f"{name}: microseconds after a pause, {a.trials} trials each (median / p90)")
         for label, ts in runs.items():
             print(f"  {label:>14}: {np.median(ts):7.1f} / {np.percentile(ts, 90):7.1f}")

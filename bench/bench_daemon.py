@@ -71,6 +71,15 @@ SO_TIMESTAMPNS = 35
 _TIMESPEC = struct.Struct("@qq")
 
 
+def kernel_stamp_ns(ancillary: list[tuple[int, int, bytes]]) -> int:
+    """The kernel's receive time of a datagram (SO_TIMESTAMPNS), in ns; 0 when it gave none."""
+    for level, kind, data in ancillary:
+        if (level, kind) == (socket.SOL_SOCKET, SO_TIMESTAMPNS):
+            sec, nsec = _TIMESPEC.unpack(data[: _TIMESPEC.size])
+            return sec * 1_000_000_000 + nsec
+    return 0
+
+
 class FakeAutopilot:
     """System 1: autopilot (component 1) and sensor (component 156) on one UDP socket."""
 
@@ -99,11 +108,7 @@ class FakeAutopilot:
             except (TimeoutError, ConnectionRefusedError):
                 continue
             now = time.perf_counter()
-            wire_ns = next(
-                (s * 1_000_000_000 + ns for lvl, kind, d in anc if (lvl, kind) == (socket.SOL_SOCKET, SO_TIMESTAMPNS)
-                 for s, ns in [_TIMESPEC.unpack(d[: _TIMESPEC.size])]),
-                0,
-            )  # fmt: skip
+            wire_ns = kernel_stamp_ns(anc)
             for m in codec.decode(data):
                 if m.get_type() in ("COMMAND_LONG", "COMMAND_INT"):
                     if m.command == M.MAV_CMD_DO_SET_MODE:
