@@ -67,6 +67,17 @@ DATA_STREAMS = {
 }  # fmt: skip
 DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = tuple(m for group in DATA_STREAMS.values() for m in group)
 FORCE_DISARM = 21196
+#: what ``handle`` acts on (changes the autopilot or replies to); anything else it only counts
+ACTS_ON = frozenset({
+    "COMMAND_LONG", "COMMAND_INT", "REQUEST_DATA_STREAM", "SET_MODE", "SET_POSITION_TARGET_GLOBAL_INT",
+    "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET",
+})  # fmt: skip
+
+
+def acts_on(msg_type: str) -> bool:
+    """Whether ``Autopilot.handle`` can change the autopilot or reply for this message type (the lockstep's
+    speculative step stands only if what arrived could not): the mission protocol's too."""
+    return msg_type in ACTS_ON or msg_type.startswith("MISSION_")
 
 
 class Autopilot:
@@ -164,6 +175,10 @@ class Autopilot:
         if target not in (None, 0, self.system):
             self.stats["other_system"] += 1
             return []
+        if not acts_on(t):
+            if t != "HEARTBEAT":
+                self.stats[f"ignored_{t}"] += 1
+            return []
         if t in ("COMMAND_LONG", "COMMAND_INT"):
             return self._command(msg, t == "COMMAND_INT", link)
         if t == "REQUEST_DATA_STREAM":
@@ -179,12 +194,7 @@ class Autopilot:
             return []
         if t == "SET_POSITION_TARGET_GLOBAL_INT":
             return self._position_target(msg)
-        if t in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            return self._param(msg)
-        if t == "HEARTBEAT":
-            return []
-        self.stats[f"ignored_{t}"] += 1
-        return []
+        return self._param(msg)  # PARAM_REQUEST_LIST, PARAM_REQUEST_READ, PARAM_SET
 
     def _ack(self, msg: Any, command: int, result: int) -> Any:
         return self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())

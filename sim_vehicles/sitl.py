@@ -17,9 +17,16 @@ companion that stays silent for ``lockstep_timeout_s`` of wall time is dropped f
 logged and counted, so a dead companion cannot hang the run. Without registered companions
 lockstep runs as fast as the CPU allows.
 
-Routing (MAVLink): a message addressed to this vehicle (target system 1, component 0 or 1) is
-consumed; every other message received on one link is forwarded to the others, so a GCS sees the
-CAS daemon's STATUSTEXT and COLLISION and the daemon sees the GCS's commands to it.
+Speculation (``speculation="on"``, ``uamcas run --busy-wait``: the SITL and the companion each on a
+processor of its own): while the companion works on step k, the SITL takes the steps up to the next
+handshake ahead, their frames held, from a ``Snapshot`` of its state. If the answer brings nothing but
+what cannot change a step (the TIMESYNC answer; what the autopilot does not act on: HEARTBEAT,
+STATUSTEXT, COLLISION), those steps are the ones the SITL would have taken after it, and their frames
+go out at once. Anything else (a command, a mission item, a request) undoes them: the state is put
+back, the held frames dropped, the messages handled as they would have been, and the steps taken
+again. The flight is the same, frame for frame (``tests/test_lockstep_speculation.py``, with every
+speculative step undone too); the pair works at once instead of in turn. ``"undo"`` undoes every
+speculative step: the test of the snapshot.
 """
 
 from __future__ import annotations
@@ -39,11 +46,12 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_vehicles.autopilot import STREAM_CLASSES, Autopilot
+from sim_vehicles.autopilot import STREAM_CLASSES, Autopilot, acts_on
 from sim_vehicles.emitter import adsb_frames, adsb_messages
 from sim_vehicles.intruders import IntruderSet
 from sim_vehicles.placement import intruder_specs
 from sim_vehicles.sensor import DetectionSensor
+from sim_vehicles.snapshot import Snapshot
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
@@ -58,6 +66,7 @@ SENSOR_COMPONENT = mavlink.MAV_COMP_ID_ADSB
 #: In lockstep the loop runs this often (other tasks, what arrived between handshakes); the handshakes
 #: themselves wait on the sockets directly: a loop iteration per step costs as much as a step's physics
 YIELD_EVERY_STEPS = 10
+SPECULATION = ("off", "on", "undo")
 _log = logging.getLogger("sitl")
 
 
@@ -70,9 +79,20 @@ class TruthSample:
 
 
 @dataclass
+class _Step:
+    """A step taken, its frames held until the uncork: whether it landed, whom it told, its TIMESYNC."""
+
+    landed: bool
+    told: list[str]
+    ts_ns: int
+
+
+@dataclass
 class SitlStats:
     steps: int = 0
     handshakes: int = 0  # steps a companion was told something in, and answered (or timed out)
+    speculated: int = 0  # speculative steps that stood
+    undone: int = 0  # speculative steps undone (the answer changed the step, or speculation="undo")
     wall_s: float = 0.0  # of the stepping loop
     cpu_s: float = 0.0  # this process's CPU time in the stepping loop (the rest of the wall is waiting)
     overruns: int = 0
@@ -96,11 +116,15 @@ class Sitl:
         stock_links: tuple[str, ...] = ("cas",),
         signing: Signing | None = None,
         busy_wait_s: float = 0.0,
+        speculation: str = "off",
     ) -> None:
         self.islands = islands
         #: a handshake polls the sockets this long before it sleeps on them (a companion busy-waiting on
         #: another processor answers within it; ``uamcas run --busy-wait``)
         self.busy_wait_s = busy_wait_s
+        if speculation not in SPECULATION:
+            raise ValueError(f"speculation {speculation!r}: one of {', '.join(SPECULATION)}")
+        self.speculation = speculation
         self.scenario = scenario
         self.dt_s = dt_s
         self.speedup = speedup  # math.inf: as fast as the CPU allows
@@ -140,6 +164,8 @@ class Sitl:
         self._pending_ts = -1
         self._selector: selectors.BaseSelector | None = None
         self._acked: asyncio.Future[bool] | None = None
+        self._queued: list[tuple[Any, UdpLink]] | None = None  # received while a speculative step waits
+        self._route_ahead = False  # routing past the frames a speculative step holds
         #: a lockstep companion runs as a task of this event loop (``uamcas run``'s no-CAS flight): the
         #: handshake then waits through the loop, which must run for it to answer
         self.companions_in_process = False
@@ -161,25 +187,25 @@ class Sitl:
             for link in links:
                 self._selector.register(link.fileno(), selectors.EVENT_READ, link)
             stack.callback(self._selector.close)
-            while self.tick < end_tick:
-                for link in links:
-                    link.cork()  # the step's frames, TIMESYNC last, go out packed at the uncork
-                self.step()
-                landed = self.until_landed and self.autopilot.vehicle.touchdown_s is not None
-                if landed:
-                    self._record_truth()  # the touch-down itself, whatever the sensor phase
-                told = [] if landed else [n for n in self.lockstep_peers if self.links[n].holding]
-                if told:
-                    self._pending_ts = self.tick * round(self.dt_s * 1e9)
-                    data = self.ap_codec.encode(self.ap_codec.mav.timesync_encode(0, self._pending_ts))
-                    for name in told:
-                        self.links[name].send_bytes(data)
+            ahead: _Step | None = None
+            while ahead is not None or self.tick < end_tick:
+                step = ahead if ahead is not None else self._step_held(links)
+                ahead = None
                 for link in links:
                     link.uncork()
-                if landed:
+                if step.landed:
                     break
-                if told:
-                    await self._handshake(told)
+                if step.told and self._may_speculate(end_tick):
+                    self._expect(step)
+                    if self.tick - waited >= YIELD_EVERY_STEPS:  # before the snapshot: as between two steps
+                        await asyncio.sleep(0)
+                        waited = self.tick
+                    ahead = self._speculate(links, end_tick)
+                    self._end_handshake()
+                    continue
+                if step.told:
+                    self._expect(step)
+                    await self._handshake()
                 if not math.isinf(self.speedup):
                     await self._pace(start)  # in lockstep too: no faster than the speedup (to watch on a GCS)
                 elif not self.lockstep_peers or self.tick - waited >= YIELD_EVERY_STEPS:
@@ -198,13 +224,81 @@ class Sitl:
         else:
             await asyncio.sleep(-lag)
 
-    async def _handshake(self, told: list[str]) -> None:
+    def _step_held(self, links: list[UdpLink]) -> _Step:
+        """One step, its frames held (corked) for the caller to send, TIMESYNC last for whom it told."""
+        for link in links:
+            link.cork()  # the step's frames, TIMESYNC last, go out packed at the uncork
+        self.step()
+        landed = self.until_landed and self.autopilot.vehicle.touchdown_s is not None
+        if landed:
+            self._record_truth()  # the touch-down itself, whatever the sensor phase
+        told = [] if landed else [n for n in self.lockstep_peers if self.links[n].holding]
+        ts_ns = self.tick * round(self.dt_s * 1e9)
+        if told:
+            data = self.ap_codec.encode(self.ap_codec.mav.timesync_encode(0, ts_ns))
+            for name in told:
+                self.links[name].send_bytes(data)
+        return _Step(landed, told, ts_ns)
+
+    def _may_speculate(self, end_tick: int) -> bool:
+        return (
+            self.speculation != "off"
+            and self.tick < end_tick
+            and not self.companions_in_process
+            and self.signing is None  # its timestamps follow the wall clock: an undone step cannot undo them
+            and math.isinf(self.speedup)
+        )
+
+    def _speculate(self, links: list[UdpLink], end_tick: int) -> _Step | None:
+        """Take the steps up to the next handshake while the companions work on this one; keep them if
+        their answers leave them standing (the last step taken, every frame held), else undo them (None:
+        the loop takes them again)."""
+        snap = Snapshot(self.autopilot, self.intruders, self.sensor, self.stats)
+        tick, truth_len = self.tick, len(self.truth)
+        seqs = self.ap_codec.mav.seq, self.sensor_codec.mav.seq
+        self._queued = []
+        try:
+            ahead = self._step_held(links)
+            while not ahead.told and not ahead.landed and self.tick < end_tick:
+                ahead = self._step_held(links)
+            self._answers_on_the_sockets()
+        finally:
+            queued, self._queued = self._queued, None
+        stands = not self._awaiting and all(_inert(m) for m, _ in queued)
+        if stands and self.speculation == "on":
+            self._route_ahead = True
+            try:
+                for msg, link in queued:
+                    self._on_message(msg, link)
+            finally:
+                self._route_ahead = False
+            self.stats.speculated += 1
+            return ahead
+        snap.restore()
+        self.tick = tick
+        del self.truth[truth_len:]
+        self.ap_codec.mav.seq, self.sensor_codec.mav.seq = seqs
+        for link in links:
+            link.discard_held()
+        for msg, link in queued:  # as if handled while waiting: replies go out now, before the step
+            self._on_message(msg, link)
+        self.stats.undone += 1
+        return None
+
+    def _expect(self, step: _Step) -> None:
+        self._pending_ts = step.ts_ns
+        self._awaiting = set(step.told)
+
+    async def _handshake(self) -> None:
         """Wait for every companion told something this step to answer its TIMESYNC."""
-        self._awaiting = set(told)
         if self.companions_in_process:
             await self._answers_through_the_loop()
         else:
             self._answers_on_the_sockets()
+        self._end_handshake()
+
+    def _end_handshake(self) -> None:
+        """Companions still silent are dropped from the lockstep (a dead one cannot hang the run)."""
         if self._awaiting:
             for name in sorted(self._awaiting):
                 _log.warning(
@@ -320,7 +414,11 @@ class Sitl:
             link.send_bytes(
                 self.ap_codec.encode(self.ap_codec.mav.timesync_encode(self.tick * round(self.dt_s * 1e9), msg.ts1))
             )
-        elif msg.ts1 == self._pending_ts and link.name in self._awaiting:
+        else:
+            self._answered(msg, link)
+
+    def _answered(self, msg: Any, link: UdpLink) -> None:
+        if msg.ts1 == self._pending_ts and link.name in self._awaiting:
             self._awaiting.discard(link.name)
             if not self._awaiting and self._acked is not None and not self._acked.done():
                 self._acked.set_result(True)
@@ -346,6 +444,11 @@ class Sitl:
                 self.links[name].send_bytes(data)
 
     def _on_message(self, msg: Any, link: UdpLink) -> None:
+        if self._queued is not None:  # a speculative step waits on the answer: judged once it is in
+            self._queued.append((msg, link))
+            if msg.get_type() == "TIMESYNC" and msg.tc1 != 0:
+                self._answered(msg, link)
+            return
         if msg.get_type() == "TIMESYNC":
             self._timesync(msg, link)
             return
@@ -362,8 +465,15 @@ class Sitl:
         raw = bytes(msg.get_msgbuf())
         for name, other in self.links.items():
             if other is not link:
-                other.send_bytes(raw)
+                (other.send_ahead if self._route_ahead else other.send_bytes)(raw)
                 self.stats.routed[f"{link.name}->{name}"] += 1
+
+
+def _inert(msg: Any) -> bool:
+    """Handled, it changes no step: a TIMESYNC answer only ends a handshake; what the autopilot does not
+    act on (HEARTBEAT, STATUSTEXT, COLLISION, ...) is only counted and routed."""
+    t = msg.get_type()
+    return msg.tc1 != 0 if t == "TIMESYNC" else not acts_on(t)
 
 
 def log_summary(sitl: Sitl) -> None:
@@ -379,6 +489,8 @@ def log_summary(sitl: Sitl) -> None:
         st.wall_s,
         st.overruns,
     )
+    if st.speculated or st.undone:
+        _log.info("speculative steps: %d stood, %d undone", st.speculated, st.undone)
     _log.info("decode errors: %s", dict(sitl.ap_codec.errors))
     for name, link in sitl.links.items():
         _log.info("link %s: %s", name, dict(link.stats))

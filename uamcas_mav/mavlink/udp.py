@@ -173,9 +173,24 @@ class UdpLink:
         if self.tap is not None:
             self.tap(data)
 
+    def send_ahead(self, data: bytes) -> None:
+        """Send now, even while corked: it leaves before the frames held (a frame routed while a
+        speculative step's frames wait for the answer goes out where it would have without them)."""
+        if self._write(data):
+            self.stats["tx"] += 1
+            if self.tap is not None:
+                self.tap(data)
+
     def cork(self) -> None:
         if self._corked is None:
             self._corked = []
+
+    def discard_held(self) -> None:
+        """Drop what was sent since ``cork()`` (a speculative step undone): never sent, not counted (a tap
+        has seen it: links that undo do not tap)."""
+        if self._corked is not None:
+            self.stats["tx"] -= len(self._corked)
+        self._corked = None
 
     @property
     def holding(self) -> bool:

@@ -27,7 +27,7 @@ import numpy as np
 
 from sim_vehicles.lockstep import MissionStarter
 from sim_vehicles.placement import reference_track
-from sim_vehicles.sitl import Sitl, log_summary
+from sim_vehicles.sitl import SPECULATION, Sitl, log_summary
 from uamcas_mav.daemon.app import LISTENING
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.geo.cpa import cpa
@@ -76,6 +76,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "datagrams instead of sleeping: faster where two processors are free, and keeps both busy for the flight",
     )
     p.add_argument(
+        "--speculation",
+        choices=SPECULATION,
+        default=None,
+        help="--mode mavlink: the SITL takes the next step while the daemon works on this one, undone when the "
+        "daemon's answer changes it (the same flight, frame for frame); default: on with --busy-wait, else off; "
+        "undo: every such step undone and taken again (the test of the SITL's snapshot)",
+    )
+    p.add_argument(
         "--plot", action="store_true", help="--mode mavlink: also write flight.png and flight.kml (uamcas plot)"
     )
     p.add_argument(
@@ -119,10 +127,13 @@ def fly(
     mqtt: str | None = None,
     islands_dir: Path | None = None,
     busy_wait: bool = False,
+    speculation: str | None = None,
 ) -> dict[str, Any]:
     """Fly and measure. ``speedup`` 0: as fast as the lockstep allows; N: no faster than N x real time
     (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``). ``busy_wait``: the pair
-    on two processors, polling (``tools/cpu.py``); with one processor allowed, as without it."""
+    on two processors, polling (``tools/cpu.py``); with one processor allowed, as without it.
+    ``speculation`` (``sim_vehicles.sitl``): None, on with ``busy_wait`` (the SITL steps ahead while the
+    daemon works on its processor), else off."""
     scenario = load_scenario(scenario_path, islands)
     work = Path(workdir or tempfile.mkdtemp(prefix="uamcas-run-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -164,10 +175,10 @@ def fly(
             )
             try:
                 sitl = _sitl(islands, scenario, configuration, seed, links, speedup,  # while the daemon starts
-                             busy_wait_s=BUSY_WAIT_S if busy_wait else 0.0)  # fmt: skip
+                             busy_wait_s=BUSY_WAIT_S if busy_wait else 0.0, speculation=speculation)  # fmt: skip
                 _wait_listening(work / "daemon.log", daemon)
                 # the pair runs one at a time: one processor, no cross-CPU wake-ups; busy-waiting, two
-                with (two_cpus(daemon.pid) if busy_wait else one_cpu(daemon.pid)) as cpus:
+                with two_cpus(daemon.pid) if busy_wait else one_cpu(daemon.pid) as cpus:
                     _log.info("lockstep pair on processor(s) %s%s", cpus, ", busy-waiting" if busy_wait else "")
                     asyncio.run(sitl.run(duration_s))
             finally:
@@ -193,13 +204,20 @@ def write_run_json(work: Path, scenario_path: Path, name: str, configuration: st
 
 
 def _sitl(
-    islands: Islands, scenario: Scenario, configuration: str, seed: int, links: dict[str, Endpoint], speedup: float,
+    islands: Islands,
+    scenario: Scenario,
+    configuration: str,
+    seed: int,
+    links: dict[str, Endpoint],
+    speedup: float,
     busy_wait_s: float = 0.0,
+    speculation: str | None = None,
 ) -> Sitl:
     """The SITL runs in this process (the daemon in its own): no second start-up, and the truth is
     measured from memory rather than read back from the file it is also written to."""
     sitl = Sitl(islands, scenario, configuration, seed=seed, links=links, speedup=speedup or math.inf,
-                dt_s=SITL_DT_S, lockstep_peers=("cas",), busy_wait_s=busy_wait_s)  # fmt: skip
+                dt_s=SITL_DT_S, lockstep_peers=("cas",), busy_wait_s=busy_wait_s,
+                speculation=speculation or ("on" if busy_wait_s else "off"))  # fmt: skip
     sitl.until_landed = True
     return sitl
 
@@ -376,7 +394,7 @@ def main(args: argparse.Namespace) -> int:
     else:
         work = args.workdir or Path(tempfile.mkdtemp(prefix="uamcas-run-"))
         result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt,
-                     workdir=work, busy_wait=args.busy_wait)  # fmt: skip
+                     workdir=work, busy_wait=args.busy_wait, speculation=args.speculation)  # fmt: skip
         if args.plot:
             from uamcas_mav.tools.plot import plot_run
 
