@@ -103,6 +103,9 @@ class IntruderSet:
         self.speed_bound = np.maximum.reduce([v0, np.hypot(np.maximum(self.max_speed, v0), vertical), self.stoop])
         for i in self.trajectories:
             self.speed_bound[i] = np.inf
+        for constant in (self.track_id, self.class_code, self.behaviour, self.max_speed, self.typical_speed,
+                         self.chase_speed, self.accel, self.climb, self.dive, self.stoop):  # fmt: skip
+            constant.flags.writeable = False  # what the flight never changes (a lockstep snapshot keeps it)
 
     def place(self, i: int, t_s: float, pos: NDArray[np.float64], vel: NDArray[np.float64]) -> None:
         """Intruder ``i`` appears now, here, at this velocity (an encounter placed as the flight goes)."""

@@ -25,6 +25,10 @@ _KEPT: set[type] = {int, float, bool, str, bytes, type(None), complex, range}
 _OWN_PREFIX = "sim_vehicles"
 
 
+#: classes whose objects are restored in place (the simulation's own, not frozen), found as they are met
+_OWN: set[type] = set()
+
+
 def _own_state(t: type, v: Any) -> bool:
     """An object of the simulation's own that can change: restored in place (frozen records and enum
     members never change)."""
@@ -61,14 +65,17 @@ class Snapshot:
         if key in memo:
             return memo[key]
         copy = self._copy
-        if t is np.ndarray:
-            c: Any = v.copy() if v.flags.writeable else v  # read-only: it cannot change in place
+        if t in _OWN:
+            c: Any = self._own(v)
+        elif t is np.ndarray:
+            c = v.copy() if v.flags.writeable else v  # read-only: it cannot change in place
         elif t is tuple:
             c = v if all(type(x) in kept for x in v) else tuple(copy(x) for x in v)
         elif t is list:
             memo[key] = c = [x if type(x) in kept else copy(x) for x in v]
         elif t is dict or t is Counter:
-            memo[key] = c = t(v)
+            memo[key] = c = t()
+            dict.update(c, v)  # Counter(v) would count them in Python
             for k, x in v.items():
                 if type(x) not in kept:
                     c[k] = copy(x)
@@ -80,12 +87,8 @@ class Snapshot:
             self._generators.append((v, v.bit_generator.state))
             c = v
         elif _own_state(t, v):
-            memo[key] = c = v  # restored in place
-            saved = dict(v.__dict__)
-            for k, x in saved.items():
-                if type(x) not in kept:
-                    saved[k] = copy(x)
-            self._objects.append((v, saved))
+            _OWN.add(t)
+            c = self._own(v)
         elif isinstance(v, (dict, list, set, deque, bytearray, np.ndarray)):
             raise TypeError(f"a {t.__name__} in the simulation's state: Snapshot cannot copy it (add it here)")
         else:
@@ -93,3 +96,13 @@ class Snapshot:
             c = v
         memo[key] = c
         return c
+
+    def _own(self, v: Any) -> Any:
+        self._memo[id(v)] = v  # restored in place (set first: a cycle back to it ends here)
+        saved = dict(v.__dict__)
+        kept, copy = _KEPT, self._copy
+        for k, x in saved.items():
+            if type(x) not in kept:
+                saved[k] = copy(x)
+        self._objects.append((v, saved))
+        return v

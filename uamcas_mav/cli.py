@@ -39,8 +39,13 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    command_line = argv is None  # this process's own command (not a caller's, in process)
     argv = sys.argv[1:] if argv is None else argv
     only = argv[0] if argv and argv[0] in COMMANDS else None
+    if command_line and only == "daemon":
+        from uamcas_mav.daemon.hugepages import restart_on_huge_pages
+
+        restart_on_huge_pages()  # before the imports: the interpreter starts again, on huge pages
     args = build_parser(only).parse_args(argv)
     try:
         return int(args.func(args))

@@ -32,7 +32,7 @@ from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import AlertLevel, Continue, DepartOnRoute, DivertTo, Manoeuvre, Postpone
 from uamcas_mav.core.phases import Phase
-from uamcas_mav.daemon import limits
+from uamcas_mav.daemon import hugepages, limits
 from uamcas_mav.daemon.authority import Authority
 from uamcas_mav.daemon.clock import AutopilotClock
 from uamcas_mav.daemon.confirm import CommandTracker, Outcome
@@ -231,7 +231,8 @@ class Daemon:
     def close(self) -> None:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            (self.log_dir / "stats.json").write_text(json.dumps(self.counters(), indent=1, sort_keys=True) + "\n")
+            stats = {**self.counters(), "heap": hugepages.heap()}  # read once: /proc walks every mapping
+            (self.log_dir / "stats.json").write_text(json.dumps(stats, indent=1, sort_keys=True) + "\n")
         if self._events_out is not None:
             self._events_out.close()
             self._events_out = None

@@ -13,6 +13,7 @@ import math
 import signal
 from pathlib import Path
 
+from uamcas_mav.daemon import hugepages
 from uamcas_mav.daemon.app import Daemon
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import load_islands
@@ -158,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     # collector's sight, a full collection no longer walks it between a track report and its command.
     gc.collect()
     gc.freeze()
+    logging.getLogger("uamcas.daemon").info("heap: %s", hugepages.heap())
 
     async def main() -> None:
         task = asyncio.create_task(daemon.run(), name="daemon")
