@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from uamcas_mav.daemon import hugepages
+from uamcas_mav.daemon.app import LISTENING
 from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
 
 
@@ -51,7 +52,7 @@ def _heap_of_a_daemon(tmp_path: Path, env: dict[str, str]) -> tuple[dict, str]:
         os.environ.update(saved)
     try:
         end = time.monotonic() + 30.0
-        while "heap:" not in log.read_text():
+        while LISTENING not in log.read_text():  # its signal handlers are in: a stop writes stats.json
             assert proc.poll() is None and time.monotonic() < end, log.read_text()[-2000:]
             time.sleep(0.1)
         environ = Path(f"/proc/{proc.pid}/environ").read_bytes().split(b"\0")  # the PID started: the daemon
