@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
 
 from sim_vehicles.sensor import DetectionSensor
 from sim_vehicles.sitl import Sitl, SitlStats
@@ -125,10 +124,16 @@ def test_snapshot_refuses_a_container_it_cannot_copy() -> None:
 
 
 def _frames(tlog: Path) -> list[bytes]:
-    m = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    out = []
-    while (msg := m.recv_match()) is not None:
-        out.append(bytes(msg.get_msgbuf()))
+    """The .tlog's frames without their time stamps (8 bytes before each; MAVLink 2, signed or not),
+    read here: ``mavutil.mavlink_connection(..., dialect=...)`` would switch pymavlink's dialect for
+    the whole test process."""
+    data, at, out = tlog.read_bytes(), 0, []
+    while at < len(data):
+        f = at + 8
+        assert data[f] == 0xFD, f"not a MAVLink 2 frame at byte {f}"
+        end = f + 12 + data[f + 1] + (13 if data[f + 2] & 1 else 0)
+        out.append(data[f:end])
+        at = end
     return out
 
 
