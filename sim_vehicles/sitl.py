@@ -27,6 +27,10 @@ back, the held frames dropped, the messages handled as they would have been, and
 again. The flight is the same, frame for frame (``tests/test_lockstep_speculation.py``, with every
 speculative step undone too); the pair works at once instead of in turn. ``"undo"`` undoes every
 speculative step: the test of the snapshot.
+
+Routing (MAVLink): a message addressed to this vehicle (target system 1, component 0 or 1) is
+consumed; every other message received on one link is forwarded to the others, so a GCS sees the
+CAS daemon's STATUSTEXT and COLLISION and the daemon sees the GCS's commands to it.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-#: kept by reference: values that cannot change in place; more join as they are met (``_kept``)
+#: kept by reference: values that cannot change in place; other types join as they are met
 _KEPT: set[type] = {int, float, bool, str, bytes, type(None), complex, range}
 _OWN_PREFIX = "sim_vehicles"
 
