@@ -199,16 +199,15 @@ class Sitl:
                     link.uncork()
                 if step.landed:
                     break
-                if step.told and self._may_speculate(end_tick):
-                    self._expect(step)
-                    if self.tick - waited >= YIELD_EVERY_STEPS:  # before the snapshot: as between two steps
-                        await asyncio.sleep(0)
-                        waited = self.tick
-                    ahead = self._speculate(links, end_tick)
-                    self._end_handshake()
-                    continue
                 if step.told:
-                    self._expect(step)
+                    self._pending_ts, self._awaiting = step.ts_ns, set(step.told)
+                    if self._may_speculate(end_tick):
+                        if self.tick - waited >= YIELD_EVERY_STEPS:  # before the snapshot: as between two steps
+                            await asyncio.sleep(0)
+                            waited = self.tick
+                        ahead = self._speculate(links, end_tick)
+                        self._end_handshake()
+                        continue
                     await self._handshake()
                 if not math.isinf(self.speedup):
                     await self._pace(start)  # in lockstep too: no faster than the speedup (to watch on a GCS)
@@ -288,10 +287,6 @@ class Sitl:
             self._on_message(msg, link)
         self.stats.undone += 1
         return None
-
-    def _expect(self, step: _Step) -> None:
-        self._pending_ts = step.ts_ns
-        self._awaiting = set(step.told)
 
     async def _handshake(self) -> None:
         """Wait for every companion told something this step to answer its TIMESYNC."""

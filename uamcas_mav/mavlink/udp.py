@@ -165,21 +165,22 @@ class UdpLink:
     def send_bytes(self, data: bytes) -> None:
         """Send whole frames (one, or several packed): at once, or held while corked (then a send
         that fails is counted in ``send_errors`` when the held frames go out)."""
-        if self._corked is not None:
-            self._corked.append(data)
-        elif not self._write(data):
+        if self._corked is None:
+            self.send_ahead(data)
             return
-        self.stats["tx"] += 1
-        if self.tap is not None:
-            self.tap(data)
+        self._corked.append(data)
+        self._sent(data)
 
     def send_ahead(self, data: bytes) -> None:
         """Send now, even while corked: it leaves before the frames held (a frame routed while a
         speculative step's frames wait for the answer goes out where it would have without them)."""
         if self._write(data):
-            self.stats["tx"] += 1
-            if self.tap is not None:
-                self.tap(data)
+            self._sent(data)
+
+    def _sent(self, data: bytes) -> None:
+        self.stats["tx"] += 1
+        if self.tap is not None:
+            self.tap(data)
 
     def cork(self) -> None:
         if self._corked is None:
