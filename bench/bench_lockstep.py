@@ -54,7 +54,7 @@ def scenario_with(n: int, tmp: Path) -> Path:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--counts", type=int, nargs="+", default=[0, 1, 10, 100])
+    ap.add_argument("--counts", type=int, nargs="*", default=[0, 1, 10, 100])
     ap.add_argument("--busy-wait", type=int, nargs="*", default=[], metavar="N", help="also fly these busy-waiting")
     ap.add_argument("--timeout", type=float, default=600.0, help="per run, s")
     args = ap.parse_args()

@@ -70,42 +70,62 @@ def adsb_payloads(batch: TrackBatch, frame: Frame) -> NDArray[np.void]:
 #: a handful, where the ~20 array calls of ``adsb_payloads`` cost ~100 us whatever their length
 FEW_TO_PACK = 16
 _ROW = mavlink.MAVLink_adsb_vehicle_message.unpacker  # the payload's wire layout
+# the same layout cut in two: what moves every sweep (ICAO address, lat, lon, altitude: the first 16
+# bytes) and what changes only with a track's velocity or class (heading ... tslc)
+_HEAD, _TAIL = struct.Struct("<Iiii"), struct.Struct("<HHhHHB9sBB")
+assert _HEAD.size + _TAIL.size == _ROW.size and _ROW.format.lstrip("<") == "Iiii" + _TAIL.format.lstrip("<")
 _CALLSIGN_PREFIX = [PREFIX.get(c, "UNK") for c in range(len(_PREFIX_BYTES))]
+#: ``adsb_rows``' tails kept at most (a bird reacting changes its velocity every sweep: a new tail each)
+TAILS_KEPT = 4096
 
 
-def adsb_rows(batch: TrackBatch, frame: Frame) -> bytes | None:
+def adsb_rows(batch: TrackBatch, frame: Frame, tails: dict[tuple[Any, ...], bytes] | None = None) -> bytes | None:
     """``adsb_payloads(batch, frame).tobytes()`` in plain Python, report by report: the same
     arithmetic (numpy's ``rint`` is Python's ``round``, half to even), bit for bit
     (``tests/test_batch_encoder.py``). None where a value does not fit its field (a NaN, a negative
-    speed): numpy's casts of those are what the array path gives, and it gives them."""
+    speed): numpy's casts of those are what the array path gives, and it gives them.
+
+    ``tails``: a caller's dict that keeps each report's last 22 bytes between sweeps, keyed by the
+    values they are made of (track id, speed, course, climb, class): a track flying straight repacks
+    only its position (a lockstep sweep of ten reports, ~100 us, is mostly that packing)."""
     f = batch.fields
     if len(batch) <= 2:  # a point at a time (7 us each) beats one array call (20 us) for one or two
         geo = [frame.point_to_geodetic(x, y, z) for x, y, z in zip(*(f[k].tolist() for k in (1, 2, 3)), strict=True)]
     else:
         geo = list(zip(*(a.tolist() for a in frame.to_geodetic(f[1], f[2], f[3])), strict=True))
     out = []
+    if tails is not None and len(tails) > TAILS_KEPT:
+        tails.clear()
     try:
         for tid, (lat, lon, alt), speed, course, vz, code_f in zip(
             batch.track_id.tolist(), geo, *(f[k].tolist() for k in range(4, 8)), strict=True
         ):
-            code = int(code_f)
-            prefix = _CALLSIGN_PREFIX[code] if 0 <= code < len(_CALLSIGN_PREFIX) else _CALLSIGN_PREFIX[0]
-            out.append(_ROW.pack(
-                tid & 0xFFFFFF, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-                round(math.degrees(course) * 100) % 36000, min(round(speed * 100), 65535),
-                min(max(round(vz * 100), -32768), 32767), FLAGS, 0, mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,
-                f"{prefix}{tid % 100000:05d}".encode(),
-                mavlink.ADSB_EMITTER_TYPE_UAV if code == 1 else mavlink.ADSB_EMITTER_TYPE_NO_INFO, 0,
-            ))  # fmt: skip
+            key = (tid, speed, course, vz, code_f)
+            tail = None if tails is None else tails.get(key)
+            if tail is None:
+                code = int(code_f)
+                prefix = _CALLSIGN_PREFIX[code] if 0 <= code < len(_CALLSIGN_PREFIX) else _CALLSIGN_PREFIX[0]
+                tail = _TAIL.pack(
+                    round(math.degrees(course) * 100) % 36000, min(round(speed * 100), 65535),
+                    min(max(round(vz * 100), -32768), 32767), FLAGS, 0, mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                    f"{prefix}{tid % 100000:05d}".encode(),
+                    mavlink.ADSB_EMITTER_TYPE_UAV if code == 1 else mavlink.ADSB_EMITTER_TYPE_NO_INFO, 0,
+                )  # fmt: skip
+                if tails is not None:
+                    tails[key] = tail
+            out.append(_HEAD.pack(tid & 0xFFFFFF, round(lat * 1e7), round(lon * 1e7), round(alt * 1000)) + tail)
     except (ValueError, OverflowError, struct.error):  # NaN, infinity, a value beyond its field
         return None
     return b"".join(out)
 
 
-def adsb_frames(batch: TrackBatch, frame: Frame, mav: Any) -> tuple[bytes, NDArray[np.int64]]:
-    """Every update's ADSB_VEHICLE frame from the sender ``mav``, concatenated, with each frame's end."""
+def adsb_frames(
+    batch: TrackBatch, frame: Frame, mav: Any, tails: dict[tuple[Any, ...], bytes] | None = None
+) -> tuple[bytes, NDArray[np.int64]]:
+    """Every update's ADSB_VEHICLE frame from the sender ``mav``, concatenated, with each frame's end
+    (``tails``: as ``adsb_rows``')."""
     if len(batch) < FEW_TO_PACK:
-        rows = adsb_rows(batch, frame)
+        rows = adsb_rows(batch, frame, tails)
         if rows is not None:
             return ADSB_BATCH.encode_rows(rows, mav)
     return ADSB_BATCH.encode(adsb_payloads(batch, frame), mav)

@@ -19,14 +19,17 @@ lockstep runs as fast as the CPU allows.
 
 Speculation (``speculation="on"``, ``uamcas run --busy-wait``: the SITL and the companion each on a
 processor of its own): while the companion works on step k, the SITL takes the steps up to the next
-handshake ahead, their frames held, from a ``Snapshot`` of its state. If the answer brings nothing but
-what cannot change a step (the TIMESYNC answer; what the autopilot does not act on: HEARTBEAT,
-STATUSTEXT, COLLISION), those steps are the ones the SITL would have taken after it, and their frames
-go out at once. Anything else (a command, a mission item, a request) undoes them: the state is put
-back, the held frames dropped, the messages handled as they would have been, and the steps taken
-again. The flight is the same, frame for frame (``tests/test_lockstep_speculation.py``, with every
-speculative step undone too); the pair works at once instead of in turn. ``"undo"`` undoes every
-speculative step: the test of the snapshot.
+handshake ahead, their frames held. If the answer brings nothing but what cannot change a step (the
+TIMESYNC answer; what the autopilot does not act on: HEARTBEAT, STATUSTEXT, COLLISION), those steps
+are the ones the SITL would have taken after it, and their frames go out at once. Anything else (a
+command, a mission item, a request) undoes them: the state is put back, the held frames dropped, the
+messages handled as they would have been, and the steps taken again. The state is put back from a
+checkpoint (a ``Snapshot``) taken every ``checkpoint_every`` handshakes, and brought forward to step k
+by replaying what happened since (the steps, the messages handled) with nothing sent: a snapshot
+costs as much as a step, an undo is rare. The flight is the same, frame for frame
+(``tests/test_lockstep_speculation.py``, with every speculative step undone too); the pair works at
+once instead of in turn. ``"undo"`` undoes every speculative step, replayed from a checkpoint up to
+``checkpoint_every`` handshakes old: the test of the snapshot and the replay.
 
 Routing (MAVLink): a message addressed to this vehicle (target system 1, component 0 or 1) is
 consumed; every other message received on one link is forwarded to the others, so a GCS sees the
@@ -71,6 +74,9 @@ SENSOR_COMPONENT = mavlink.MAV_COMP_ID_ADSB
 #: themselves wait on the sockets directly: a loop iteration per step costs as much as a step's physics
 YIELD_EVERY_STEPS = 10
 SPECULATION = ("off", "on", "undo")
+#: handshakes a speculation checkpoint serves before a new one is taken: a snapshot costs ~100 us here
+#: (as much as a step), an undo replays up to this many handshakes (~60 us of steps each)
+CHECKPOINT_EVERY = 16
 _log = logging.getLogger("sitl")
 
 
@@ -89,6 +95,20 @@ class _Step:
     landed: bool
     told: list[str]
     ts_ns: int
+
+
+@dataclass
+class _Checkpoint:
+    """Speculation's way back: the state at one handshake, and what happened since, to replay.
+
+    ``ops``: a step taken (None) or a message handled (the message and its link), in order."""
+
+    snap: Snapshot
+    tick: int
+    truth_len: int
+    seqs: tuple[int, int]
+    ops: list[tuple[Any, UdpLink] | None] = field(default_factory=list)
+    served: int = 0  # handshakes speculated on since it was taken
 
 
 @dataclass
@@ -121,6 +141,7 @@ class Sitl:
         signing: Signing | None = None,
         busy_wait_s: float = 0.0,
         speculation: str = "off",
+        checkpoint_every: int = CHECKPOINT_EVERY,
     ) -> None:
         self.islands = islands
         #: a handshake polls the sockets this long before it sleeps on them (a companion busy-waiting on
@@ -129,6 +150,11 @@ class Sitl:
         if speculation not in SPECULATION:
             raise ValueError(f"speculation {speculation!r}: one of {', '.join(SPECULATION)}")
         self.speculation = speculation
+        if checkpoint_every < 1:
+            raise ValueError(f"checkpoint_every {checkpoint_every}: at least 1")
+        self.checkpoint_every = checkpoint_every
+        self._checkpoint: _Checkpoint | None = None
+        self._replaying = False
         self.scenario = scenario
         self.dt_s = dt_s
         self.speedup = speedup  # math.inf: as fast as the CPU allows
@@ -149,6 +175,9 @@ class Sitl:
         s = scenario.sensor
         self.sensor = DetectionSensor(s, self.rng)
         self._sense_every = max(1, round(1.0 / (s.rate_hz * dt_s)))
+        #: each report's bytes that change only with its velocity, kept between sweeps (``adsb_rows``): a
+        #: cache of a pure function of its key, so a speculative step's undo leaves it as it is
+        self._adsb_tails: dict[tuple[Any, ...], bytes] = {}
         self._endpoints = links
         self._stock = set(stock_links)
         for name in links:
@@ -231,6 +260,8 @@ class Sitl:
         """One step, its frames held (corked) for the caller to send, TIMESYNC last for whom it told."""
         for link in links:
             link.cork()  # the step's frames, TIMESYNC last, go out packed at the uncork
+        if self._checkpoint is not None and not self._replaying:
+            self._checkpoint.ops.append(None)
         self.step()
         landed = self.until_landed and self.autopilot.vehicle.touchdown_s is not None
         if landed:
@@ -256,9 +287,11 @@ class Sitl:
         """Take the steps up to the next handshake while the companions work on this one; keep them if
         their answers leave them standing (the last step taken, every frame held), else undo them (None:
         the loop takes them again)."""
-        snap = Snapshot(self.autopilot, self.intruders, self.sensor, self.stats)
-        tick, truth_len = self.tick, len(self.truth)
-        seqs = self.ap_codec.mav.seq, self.sensor_codec.mav.seq
+        cp = self._checkpoint
+        if cp is None or cp.served >= self.checkpoint_every:
+            cp = self._checkpoint = self._take_checkpoint()
+        cp.served += 1
+        here = len(cp.ops)  # the ops up to this handshake: what an undo replays
         self._queued = []
         try:
             ahead = self._step_held(links)
@@ -277,16 +310,51 @@ class Sitl:
                 self._route_ahead = False
             self.stats.speculated += 1
             return ahead
-        snap.restore()
-        self.tick = tick
-        del self.truth[truth_len:]
-        self.ap_codec.mav.seq, self.sensor_codec.mav.seq = seqs
         for link in links:
             link.discard_held()
+        self._back_to(cp, here, links)
         for msg, link in queued:  # as if handled while waiting: replies go out now, before the step
             self._on_message(msg, link)
         self.stats.undone += 1
         return None
+
+    def _take_checkpoint(self) -> _Checkpoint:
+        snap = Snapshot(self.autopilot, self.intruders, self.sensor, self.stats)
+        return _Checkpoint(snap, self.tick, len(self.truth), (self.ap_codec.mav.seq, self.sensor_codec.mav.seq))
+
+    def _back_to(self, cp: _Checkpoint, here: int, links: list[UdpLink]) -> None:
+        """The state at this handshake again: the checkpoint put back, then what happened since it replayed
+        (the same steps, the same messages handled), every frame it sends dropped. The checkpoint is spent,
+        but for ``"undo"``, which takes it again at once (the same state: it keeps serving)."""
+        st = self.stats
+        counted = st.handshakes, st.speculated, st.undone  # the lockstep's own, not the simulation's
+        cp.snap.restore()
+        self.tick = cp.tick
+        del self.truth[cp.truth_len :]
+        self.ap_codec.mav.seq, self.sensor_codec.mav.seq = cp.seqs
+        ops = cp.ops[:here]
+        if self.speculation == "undo":
+            served = cp.served
+            cp = self._checkpoint = self._take_checkpoint()
+            cp.ops, cp.served = list(ops), served
+        else:
+            self._checkpoint = None
+        awaiting, self._awaiting = self._awaiting, set()  # answers replayed end nothing
+        self._replaying = True
+        try:
+            for op in ops:
+                if op is None:
+                    self._step_held(links)
+                else:
+                    for link in links:
+                        link.cork()
+                    self._on_message(*op)
+                for link in links:
+                    link.discard_held()
+        finally:
+            self._replaying = False
+            self._awaiting = awaiting
+        st.handshakes, st.speculated, st.undone = counted
 
     async def _handshake(self) -> None:
         """Wait for every companion told something this step to answer its TIMESYNC."""
@@ -308,6 +376,7 @@ class Sitl:
                 )
                 self.stats.routed[f"lockstep_dropped_{name}"] += 1
             self.lockstep_peers -= self._awaiting
+            self._checkpoint = None  # the steps since it told a companion that is gone: no replay of them
         self.stats.handshakes += 1
 
     def _answers_on_the_sockets(self) -> None:
@@ -387,7 +456,7 @@ class Sitl:
         """The sweep's ADSB_VEHICLE frames and where each ends: as one batch, or one by one when signed."""
         frame = self.islands.geography.frame
         if not self.sensor_codec.signing:
-            return adsb_frames(batch, frame, self.sensor_codec.mav)
+            return adsb_frames(batch, frame, self.sensor_codec.mav, self._adsb_tails)
         frames = [self.sensor_codec.encode(m) for m in adsb_messages(batch, frame, self.sensor_codec.mav)]
         return b"".join(frames), np.cumsum([len(f) for f in frames])
 
@@ -448,6 +517,8 @@ class Sitl:
             if msg.get_type() == "TIMESYNC" and msg.tc1 != 0:
                 self._answered(msg, link)
             return
+        if self._checkpoint is not None and not self._replaying:
+            self._checkpoint.ops.append((msg, link))
         if msg.get_type() == "TIMESYNC":
             self._timesync(msg, link)
             return

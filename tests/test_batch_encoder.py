@@ -93,7 +93,18 @@ def test_a_few_reports_packed_one_by_one_are_the_array_payloads_bit_for_bit(isla
     cols = list(zip(*rows, strict=True))
     batch = TrackBatch.of(np.array(cols[0]), 5.0, *cols[1:7], np.array(cols[7]))
     frame = islands.geography.frame
-    assert adsb_rows(batch, frame) == adsb_payloads(batch, frame).tobytes()
+    want = adsb_payloads(batch, frame).tobytes()
+    assert adsb_rows(batch, frame) == want
+    tails: dict = {}
+    assert adsb_rows(batch, frame, tails) == want  # the tails packed and kept
+    assert len(tails) == len(batch)
+    assert adsb_rows(batch, frame, tails) == want  # the tails taken from what was kept
+    moved = TrackBatch.of(batch.track_id, 6.0, batch.x_m + 17.5, batch.y_m - 3.25, batch.z_m + 1.0, batch.speed_m_s,
+                          batch.course_rad, batch.vz_m_s, batch.class_code)  # fmt: skip
+    assert adsb_rows(moved, frame, tails) == adsb_payloads(moved, frame).tobytes()  # new positions, kept tails
+    turned = TrackBatch.of(batch.track_id, 6.0, batch.x_m, batch.y_m, batch.z_m, batch.speed_m_s + 1.0,
+                           (batch.course_rad + 0.5) % (2 * math.pi), -batch.vz_m_s, batch.class_code)  # fmt: skip
+    assert adsb_rows(turned, frame, tails) == adsb_payloads(turned, frame).tobytes()  # a new velocity: new tails
 
 
 def test_a_value_that_does_not_fit_leaves_the_few_path_to_the_array_one(islands) -> None:

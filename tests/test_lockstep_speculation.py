@@ -1,7 +1,9 @@
 """The lockstep SITL's speculation: a step taken ahead while the daemon works, kept only where the
 daemon's answer could not have changed it, undone otherwise. The flight must be the same frame for
 frame, whether every speculative step stands, some are undone (the encounter's commands), or all are
-undone (``speculation="undo"``: every handshake puts the snapshot back, so state it misses shows)."""
+undone (``speculation="undo"``: every handshake puts a checkpoint back and replays what happened since,
+up to ``CHECKPOINT_EVERY`` handshakes of it, so state the snapshot misses or the replay gets wrong
+shows)."""
 
 from __future__ import annotations
 
@@ -139,7 +141,8 @@ def _frames(tlog: Path) -> list[bytes]:
 
 @pytest.mark.batch
 def test_the_flight_is_the_same_with_speculation(islands, tmp_path) -> None:
-    """Scenario 5 with UAM-CAS: off, on (the daemon's commands undo a few steps), every step undone."""
+    """Scenario 5 with UAM-CAS: off, on (the daemon's commands undo a few steps, each replayed from a
+    checkpoint up to 16 handshakes old), every step undone."""
     runs = {s: fly(islands, AIRBORNE / "05_drone_headon_predictable.toml", "vectored_thrust",
                    workdir=tmp_path / s, speculation=s) for s in ("off", "on", "undo")}  # fmt: skip
     assert runs["on"] == runs["off"] == runs["undo"]

@@ -81,7 +81,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="--mode mavlink: the SITL takes the next step while the daemon works on this one, undone when the "
         "daemon's answer changes it (the same flight, frame for frame); default: on with --busy-wait, else off; "
-        "undo: every such step undone and taken again (the test of the SITL's snapshot)",
+        "undo: every such step undone, replayed from a checkpoint and taken again (the test of the SITL's snapshot "
+        "and replay)",
     )
     p.add_argument(
         "--plot", action="store_true", help="--mode mavlink: also write flight.png and flight.kml (uamcas plot)"
