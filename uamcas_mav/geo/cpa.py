@@ -32,8 +32,11 @@ class CpaScalar(NamedTuple):
     vertical_m: float
 
 
-def cpa(rel_pos: NDArray[np.float64], rel_vel: NDArray[np.float64], horizon_s: float = math.inf) -> Cpa:
-    """CPA for relative positions and velocities (intruder minus ownship), shape (n, 3), ENU metres."""
+def cpa(
+    rel_pos: NDArray[np.float64], rel_vel: NDArray[np.float64], horizon_s: float | NDArray[np.float64] = math.inf
+) -> Cpa:
+    """CPA for relative positions and velocities (intruder minus ownship), shape (n, 3), ENU metres; the
+    horizon one for all, or one a pair (shape (n,): a flight's truth, interval by interval)."""
     v2 = np.einsum("ij,ij->i", rel_vel, rel_vel)
     pv = np.einsum("ij,ij->i", rel_pos, rel_vel)
     moving = v2 > EPS_V2

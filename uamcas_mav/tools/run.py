@@ -32,7 +32,7 @@ from uamcas_mav.daemon.app import LISTENING
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands import Islands, load_islands
-from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.islands.configurations import CONFIGURATION_NAMES, Envelope
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.mavlink.udp import BUSY_WAIT_S
 from uamcas_mav.scenario import Scenario, load_scenario
@@ -323,34 +323,8 @@ def metrics(
         else result["ground_delay_s"] + air_delay,
     )
     # CPA from truth: the continuous CPA inside each interval between samples.
-    best = (math.inf, math.inf, math.inf, math.nan)
-    collision = warning = False
     intr = np.array([s["intruders"] for s in samples])  # (samples, n, 3)
-    if intr.ndim == 3 and intr.shape[1]:
-        for k in range(len(t) - 1):
-            dt = t[k + 1] - t[k]
-            if dt <= 0:
-                continue  # the touch-down sample can share the last sensor sample's time
-            rel = intr[k] - own[k]
-            relv = (intr[k + 1] - own[k + 1] - rel) / dt
-            if not np.isfinite(rel).all() or not np.isfinite(relv).all():
-                if not (np.isfinite(rel).all(axis=1) & np.isfinite(relv).all(axis=1)).any():
-                    continue  # no intruder there yet (``uamcas emit`` logs NaN before it appears)
-                ok = np.isfinite(rel).all(axis=1) & np.isfinite(relv).all(axis=1)
-                rel, relv = np.where(ok[:, None], rel, 1e12), np.where(ok[:, None], relv, 0.0)
-            c = cpa(rel, relv, dt)
-            i = int(np.argmin(c.distance_m))
-            if c.distance_m[i] < best[0]:
-                best = (
-                    float(c.distance_m[i]),
-                    float(c.horizontal_m[i]),
-                    float(c.vertical_m[i]),
-                    float(t[k] + c.t_s[i]),
-                )
-            collision |= bool(
-                ((c.horizontal_m <= env.collision_m) & (c.vertical_m <= env.collision_half_height_m)).any()
-            )
-            warning |= bool(((c.horizontal_m <= env.warning_m) & (c.vertical_m <= env.warning_half_height_m)).any())
+    best, collision, warning = truth_cpa(t, own, intr, env)
     has = math.isfinite(best[0])
     step = np.diff(own[airborne[0] : airborne[-1] + 2], axis=0)
     horiz_speed = np.hypot(step[:, 0], step[:, 1]) / np.diff(t[airborne[0] : airborne[-1] + 2])
@@ -407,3 +381,41 @@ def main(args: argparse.Namespace) -> int:
     else:
         print(text)
     return 0
+
+
+#: intervals between truth samples whose CPAs are taken at once (x intruders x 3 floats a few arrays each)
+CPA_CHUNK = 2048
+
+
+def truth_cpa(
+    t: np.ndarray, own: np.ndarray, intr: np.ndarray, env: Envelope, chunk: int = CPA_CHUNK
+) -> tuple[tuple[float, float, float, float], bool, bool]:
+    """The continuous CPA inside each interval between truth samples, every intruder: the closest (distance,
+    horizontal, vertical, time; the first interval and intruder that reach it), and whether any came inside
+    the collision or the warning envelope. An intruder not in the sky at either end of an interval (NaN
+    truth, as ``uamcas emit`` logs before it appears) has no CPA in it. Intervals at once, in chunks: the
+    same arithmetic element by element as one interval at a time."""
+    best = (math.inf, math.inf, math.inf, math.nan)
+    collision = warning = False
+    if intr.ndim != 3 or not intr.shape[1]:
+        return best, collision, warning
+    for a in range(0, len(t) - 1, chunk):
+        b = min(a + chunk, len(t) - 1)
+        dt = t[a + 1 : b + 1] - t[a:b]
+        keep = dt > 0  # the touch-down sample can share the last sensor sample's time
+        rel = intr[a:b] - own[a:b, None, :]
+        relv = (intr[a + 1 : b + 1] - own[a + 1 : b + 1, None, :] - rel) / np.where(keep, dt, 1.0)[:, None, None]
+        ok = (np.isfinite(rel).all(axis=2) & np.isfinite(relv).all(axis=2) & keep[:, None]).ravel()
+        n = intr.shape[1]
+        horizon = np.repeat(dt, n)
+        c = cpa(np.where(ok[:, None], rel.reshape(-1, 3), 1e12), np.where(ok[:, None], relv.reshape(-1, 3), 0.0),
+                horizon)  # fmt: skip
+        dist = np.where(ok, c.distance_m, math.inf)  # an interval with no intruder in the sky has no CPA
+        i = int(np.argmin(dist))
+        if dist[i] < best[0]:
+            k = a + i // n
+            best = (float(c.distance_m[i]), float(c.horizontal_m[i]), float(c.vertical_m[i]), float(t[k] + c.t_s[i]))
+        h, v = c.horizontal_m, c.vertical_m
+        collision |= bool(((h <= env.collision_m) & (v <= env.collision_half_height_m)).any())  # (1e12 m: never)
+        warning |= bool(((h <= env.warning_m) & (v <= env.warning_half_height_m)).any())
+    return best, collision, warning
