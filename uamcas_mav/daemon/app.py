@@ -48,7 +48,7 @@ from uamcas_mav.geo.frame import geodesic_bearing_point, geodesic_distance_m
 from uamcas_mav.geo.polyline import first_ahead
 from uamcas_mav.islands import Islands
 from uamcas_mav.islands.configurations import WARNING
-from uamcas_mav.mavlink.codec import Codec
+from uamcas_mav.mavlink.codec import Codec, Row
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
@@ -88,6 +88,9 @@ LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for
 
 
 #: what only the autopilot's own component says (ADS-B comes from a receiver's component, 156, as well)
+ADSB_ID = M.MAVLINK_MSG_ID_ADSB_VEHICLE
+#: decoded as rows on UDP links (``Codec.decode``): the one message that comes by the thousand a second
+ADSB_ROWS = frozenset({ADSB_ID})
 AUTOPILOT_ONLY = frozenset({
     "GLOBAL_POSITION_INT", "COMMAND_ACK", "PARAM_VALUE", "EXTENDED_SYS_STATE", "SYS_STATUS", "ATTITUDE",
     "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK",
@@ -203,6 +206,7 @@ class Daemon:
                 link.on_burst = self._burst
                 if isinstance(link, UdpLink):
                     link.on_foreign = self._foreign
+                    link.take_rows(ADSB_ROWS, self._on_adsb_row)
                 if self.traffic_endpoint is not None:
                     self.traffic_codec = codec = Codec(1, COMPONENT)
                     if self.signing is not None:
@@ -210,6 +214,8 @@ class Daemon:
                     traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic")
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
+                    if isinstance(traffic, UdpLink):
+                        traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
                 self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
                 pacing = "lockstep" if self.lockstep else "free-running"
                 _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, ", busy-waiting" if self.busy_wait else "")
@@ -417,19 +423,32 @@ class Daemon:
             self._send(self.codec.mav.statustext_encode(severity, chunk, text_id, seq))
 
     # ------------------------------------------------------------------ input
-    def _on_message(self, msg: Any, link: Link) -> None:
-        t = msg.get_type()
+    def _admitted(self, t: str, system: int, component: int) -> bool:
+        """A message from the autopilot's vehicle, and from its autopilot where only that one's counts."""
         if self.autopilot_system is None and t != "HEARTBEAT":
             self.stats["before_autopilot"] += 1
-            return
-        if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
+            return False
+        if self.autopilot_system is not None and system != self.autopilot_system:
             self.stats["other_system"] += 1
-            return
-        if t in AUTOPILOT_ONLY and msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
+            return False
+        if t in AUTOPILOT_ONLY and component != M.MAV_COMP_ID_AUTOPILOT1:
             # another component of the vehicle (a camera, a gimbal, a forged frame): its acknowledgements,
             # mission replies, parameters and states are not the autopilot's (counted, ignored)
             name = "own_state" if t == "GLOBAL_POSITION_INT" else t.lower()
             self.stats[f"{name}_other_component"] += 1
+            return False
+        return True
+
+    def _on_adsb_row(self, row: Row, link: Link) -> None:
+        """``_on_message`` of an ADSB_VEHICLE as a ``Row`` (the master link's, by the thousand a second)."""
+        if self._admitted("ADSB_VEHICLE", row[1], row[2]):
+            self.streams.seen(ADSB_ID, self._timer())
+            self.tracks.add_wire(row[3], self.clock.t_s if self.clock.valid else 0.0, "autopilot")
+            self._want_step()
+
+    def _on_message(self, msg: Any, link: Link) -> None:
+        t = msg.get_type()
+        if not self._admitted(t, msg.get_srcSystem(), msg.get_srcComponent()):
             return
         self.streams.seen(msg.get_msgId(), self._timer())
         if t == "ADSB_VEHICLE":
@@ -482,6 +501,10 @@ class Daemon:
             self.stats["traffic_ignored"] += 1
             return
         self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "traffic")
+        self._want_step()
+
+    def _on_traffic_row(self, row: Row, link: Link) -> None:
+        self.tracks.add_wire(row[3], self.clock.t_s if self.clock.valid else 0.0, "traffic")
         self._want_step()
 
     def _now(self) -> float:

@@ -42,6 +42,17 @@ def class_code(msg: Any) -> int:
     return 1 if msg.emitter_type == mavlink.ADSB_EMITTER_TYPE_UAV else 0
 
 
+#: ``CLASS_OF_PREFIX`` for a callsign's raw bytes: pymavlink's text is the bytes up to the first NUL, as
+#: ASCII with anything else replaced, so its first three characters are a prefix exactly when the first
+#: three bytes are that prefix's
+_CLASS_OF_RAW_PREFIX = {k.encode("ascii"): v for k, v in CLASS_OF_PREFIX.items()}
+#: where ADSB_VEHICLE's values sit in its wire order (a ``Row``'s values)
+_ADSB_WIRE = {name: k for k, name in enumerate(mavlink.MAVLink_adsb_vehicle_message.ordered_fieldnames)}
+assert [_ADSB_WIRE[f] for f in ("ICAO_address", "lat", "lon", "altitude", "heading", "hor_velocity", "ver_velocity",
+                                "flags", "altitude_type", "callsign", "emitter_type", "tslc")] == [
+    0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12]  # fmt: skip
+
+
 @dataclass
 class OwnTracker:
     """The latest own state as the autopilot reports it."""
@@ -152,20 +163,33 @@ class TrackCollector:
     def add(self, msg: Any, t_s: float, source: str = "autopilot") -> None:
         """One report; ``source`` (the autopilot's forwarded traffic, or ``--traffic``) is counted. The
         same ICAO address from both sources is one track: the engine keeps the newest observation."""
+        if self._admit(msg.altitude_type, msg.flags, msg.lat, msg.lon, msg.heading, source):
+            # MAVLink units as they came: turned into SI for the whole batch at once in take()
+            self._rows.append(
+                (msg.ICAO_address, t_s - msg.tslc, msg.lat, msg.lon, msg.altitude, msg.hor_velocity, msg.heading,
+                 msg.ver_velocity, class_code(msg))
+            )  # fmt: skip
+
+    def add_wire(self, w: tuple[Any, ...], t_s: float, source: str = "autopilot") -> None:
+        """``add`` of a report as a ``Row``'s values (wire order, the callsign's raw bytes): the same row,
+        the same counts (``tests/test_adsb_rows.py``), without a pymavlink message."""
+        if self._admit(w[9], w[7], w[1], w[2], w[4], source):
+            code = _CLASS_OF_RAW_PREFIX.get(w[10][:3])
+            if code is None:
+                code = 1 if w[11] == mavlink.ADSB_EMITTER_TYPE_UAV else 0
+            self._rows.append((w[0], t_s - w[12], w[1], w[2], w[3], w[5], w[4], w[6], code))
+
+    def _admit(self, altitude_type: int, flags: int, lat: int, lon: int, heading: int, source: str) -> bool:
         self.stats[_FROM.get(source) or f"from_{source}"] += 1
-        if msg.altitude_type != mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC:
+        if altitude_type != mavlink.ADSB_ALTITUDE_TYPE_GEOMETRIC:
             self.stats["pressure_altitude"] += 1
-        if not msg.flags & mavlink.ADSB_FLAGS_VALID_COORDS:
+        if not flags & mavlink.ADSB_FLAGS_VALID_COORDS:
             self.stats["no_coords"] += 1
-            return
-        if abs(msg.lat) > 900_000_000 or abs(msg.lon) > 1_800_000_000 or msg.heading > 36000:
+            return False
+        if abs(lat) > 900_000_000 or abs(lon) > 1_800_000_000 or heading > 36000:
             self.stats["out_of_range"] += 1
-            return
-        # MAVLink units as they came: turned into SI for the whole batch at once in take()
-        self._rows.append(
-            (msg.ICAO_address, t_s - msg.tslc, msg.lat, msg.lon, msg.altitude, msg.hor_velocity, msg.heading,
-             msg.ver_velocity, class_code(msg))
-        )  # fmt: skip
+            return False
+        return True
 
     def take(self) -> TrackBatch:
         if not self._rows:

@@ -8,6 +8,7 @@ state and whatever it leaves unparsed is counted, never carried into the next on
 from __future__ import annotations
 
 from collections import Counter
+from typing import Any
 
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -15,6 +16,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.mavlink.signing import Verifier
 
 MAVLinkMessage = mavlink.MAVLink_message
+#: A frame decoded as a row, not a message (``Codec.decode``'s ``rows``): (message id, source system,
+#: source component, the payload's values in wire order with strings as their raw bytes, the frame's
+#: bytes). A consumer that takes thousands a second of one message (the daemon's ADSB_VEHICLE) reads
+#: the values it needs without a pymavlink object, which costs as much as the rest of a datagram's path.
+Row = tuple[int, int, int, tuple[Any, ...], bytes]
+NO_ROWS: frozenset[int] = frozenset()
 
 #: decoded straight from the datagram (``_fast``): the messages a companion receives by the thousand
 #: (ATTITUDE: the 10 Hz stream that comes with the position), and the 1 Hz states an autopilot sends
@@ -159,12 +166,16 @@ class Codec:
         tx.seq = (tx.seq + 1) % 256
         return buf
 
-    def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
+    def decode(self, datagram: bytes, rows: frozenset[int] = NO_ROWS) -> list[Any]:
         """Every whole frame of the datagram. The hot messages come off a fast path while the datagram
         goes well (whole MAVLink 2 frames with a good CRC, signed or not); from the first frame that is
         anything else, pymavlink parses the rest — from a frame boundary, so exactly as it would have
-        parsed the whole datagram (``tests/test_codec_fast.py``)."""
-        good, at = self._fast(datagram) if self.fast else ([], 0)
+        parsed the whole datagram (``tests/test_codec_fast.py``). A fast-path frame of a message id in
+        ``rows`` comes as a ``Row`` (plain tuple), in its place among the messages; not with a key
+        (every frame's signature is checked on its message)."""
+        if self.verifier is not None:
+            rows = NO_ROWS
+        good, at = self._fast(datagram, rows) if self.fast else ([], 0)
         if at == len(datagram):
             return self._verified(good)
         rx = self._rx
@@ -191,11 +202,11 @@ class Codec:
             self._tx.signing.timestamp = v.timestamp
         return taken
 
-    def _fast(self, data: bytes) -> tuple[list[MAVLinkMessage], int]:
+    def _fast(self, data: bytes, rows: frozenset[int] = NO_ROWS) -> tuple[list[Any], int]:
         """The leading run of well-formed hot frames, decoded as pymavlink's ``decode`` would (a signed
         one as pymavlink decodes it without a key: the signature is ``Verifier``'s to check, after);
         and where that run ends."""
-        out: list[MAVLinkMessage] = []
+        out: list[Any] = []
         at, n = 0, len(data)
         while at + 12 <= n and data[at] == 0xFD and data[at + 2] <= _SIGNED:  # MAVLink 2, no flag but signed
             mlen, signed = data[at + 1], data[at + 2]
@@ -209,6 +220,10 @@ class Codec:
                 break
             payload = data[at + 10 : crc_at]
             wire = ft.unpack(payload + _ZEROS[ft.size - mlen] if mlen < ft.size else payload[: ft.size])
+            if rows and ft.cls.id in rows:
+                out.append((ft.cls.id, data[at + 5], data[at + 6], wire, bytes(data[at:end])))
+                at = end
+                continue
             msgbuf = bytearray(data) if at == 0 and end == n else bytearray(data[at:end])
             header = _Header(ft.cls.id, signed, data[at + 3], mlen, *data[at + 4 : at + 7])
             tail = crc_at - end  # pymavlink's _payload: from byte 6 to the CRC

@@ -16,10 +16,13 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
-from uamcas_mav.mavlink.codec import Codec, MAVLinkMessage
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uamcas_mav.mavlink.codec import NO_ROWS, Codec, MAVLinkMessage, Row
 from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
 
 Handler = Callable[[MAVLinkMessage, "UdpLink"], None]
+RowHandler = Callable[[Row, Any], None]
 Tap = Callable[[bytes], None]  # sees every frame sent and every good frame received (the .tlog)
 _log = logging.getLogger(__name__)
 RCVBUF_BYTES = 8 << 20  # asked for; Linux caps it at net.core.rmem_max
@@ -73,6 +76,10 @@ class UdpLink:
         self.on_burst: Callable[[], None] | None = None
         #: udpin: a datagram from an address other than the peer's, before it is dropped (an alert's chance)
         self.on_foreign: Callable[[bytes, tuple[str, int]], None] | None = None
+        #: message ids decoded as rows (``Codec.decode``) and handed to ``row_handler``, not ``handler``:
+        #: ``take_rows(ids, handler)``
+        self.row_ids: frozenset[int] = NO_ROWS
+        self.row_handler: RowHandler | None = None
         self._corked: list[bytes] | None = None
         self._heard: asyncio.Event | None = asyncio.Event() if busy_wait else None
         self._poller: asyncio.Task[None] | None = None
@@ -162,6 +169,10 @@ class UdpLink:
         """Datagrams the kernel dropped on this socket (receive buffer full)."""
         return None if self._sock is None else port_kernel_drops(self.local_port)
 
+    def take_rows(self, ids: frozenset[int], handler: RowHandler) -> None:
+        """Frames of these message ids to ``handler`` as rows (counted and tapped as messages are)."""
+        self.row_ids, self.row_handler = ids, handler
+
     def send_bytes(self, data: bytes) -> None:
         """Send whole frames (one, or several packed): at once, or held while corked (then a send
         that fails is counted in ``send_errors`` when the held frames go out)."""
@@ -240,19 +251,32 @@ class UdpLink:
                 self.on_foreign(data, addr)
             return
         self.stats["rx_datagrams"] += 1
-        deliver(self, self.codec.decode(data), self._handler)
+        deliver(self, self.codec.decode(data, self.row_ids), self._handler)
 
 
-def deliver(link: Any, msgs: list[MAVLinkMessage], handler: Callable[[MAVLinkMessage, Any], None]) -> None:
-    """Hand received messages to the link's handler: counted, tapped (.tlog), and a message that
-    makes the handler raise is counted and logged — it must never take the link down."""
+def deliver(link: Any, msgs: list[Any], handler: Callable[[MAVLinkMessage, Any], None]) -> None:
+    """Hand received messages to the link's handler (rows to its ``row_handler``): counted, tapped
+    (.tlog), and a message that makes the handler raise is counted and logged — it must never take the
+    link down."""
+    stats, tap, seen = link.stats, link.tap, link.systems_seen
     for msg in msgs:
-        link.stats["rx"] += 1
-        if link.tap is not None:
-            link.tap(bytes(msg.get_msgbuf()))
-        link.systems_seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
+        stats["rx"] += 1
+        row = type(msg) is tuple
+        if row:
+            _, system, component, _, frame = msg
+            if tap is not None:
+                tap(frame)
+            seen.add((system, component))
+        else:
+            if tap is not None:
+                tap(bytes(msg.get_msgbuf()))
+            seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
         try:
-            handler(msg, link)
+            if row:
+                link.row_handler(msg, link)
+            else:
+                handler(msg, link)
         except Exception:
             link.stats["handler_errors"] += 1
-            _log.exception("%s: error handling %s", link.name, msg.get_type())
+            name = mavlink.mavlink_map[msg[0]].msgname if row else msg.get_type()
+            _log.exception("%s: error handling %s", link.name, name)
