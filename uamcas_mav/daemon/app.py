@@ -87,10 +87,10 @@ F = FlightPhase
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
-#: what only the autopilot's own component says (ADS-B comes from a receiver's component, 156, as well)
 ADSB_ID = M.MAVLINK_MSG_ID_ADSB_VEHICLE
 #: decoded as rows on UDP links (``Codec.decode``): the one message that comes by the thousand a second
 ADSB_ROWS = frozenset({ADSB_ID})
+#: what only the autopilot's own component says (ADS-B comes from a receiver's component, 156, as well)
 AUTOPILOT_ONLY = frozenset({
     "GLOBAL_POSITION_INT", "COMMAND_ACK", "PARAM_VALUE", "EXTENDED_SYS_STATE", "SYS_STATUS", "ATTITUDE",
     "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK",
