@@ -443,7 +443,7 @@ class Daemon:
         """``_on_message`` of an ADSB_VEHICLE as a ``Row`` (the master link's, by the thousand a second)."""
         if self._admitted("ADSB_VEHICLE", row[1], row[2]):
             self.streams.seen(ADSB_ID, self._timer())
-            self.tracks.add_wire(row[3], self.clock.t_s if self.clock.valid else 0.0, "autopilot")
+            self.tracks.add_wire(row[3], self._now(), "autopilot")
             self._want_step()
 
     def _on_message(self, msg: Any, link: Link) -> None:
@@ -504,7 +504,7 @@ class Daemon:
         self._want_step()
 
     def _on_traffic_row(self, row: Row, link: Link) -> None:
-        self.tracks.add_wire(row[3], self.clock.t_s if self.clock.valid else 0.0, "traffic")
+        self.tracks.add_wire(row[3], self._now(), "traffic")
         self._want_step()
 
     def _now(self) -> float:

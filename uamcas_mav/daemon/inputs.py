@@ -46,11 +46,10 @@ def class_code(msg: Any) -> int:
 #: ASCII with anything else replaced, so its first three characters are a prefix exactly when the first
 #: three bytes are that prefix's
 _CLASS_OF_RAW_PREFIX = {k.encode("ascii"): v for k, v in CLASS_OF_PREFIX.items()}
-#: where ADSB_VEHICLE's values sit in its wire order (a ``Row``'s values)
-_ADSB_WIRE = {name: k for k, name in enumerate(mavlink.MAVLink_adsb_vehicle_message.ordered_fieldnames)}
-assert [_ADSB_WIRE[f] for f in ("ICAO_address", "lat", "lon", "altitude", "heading", "hor_velocity", "ver_velocity",
-                                "flags", "altitude_type", "callsign", "emitter_type", "tslc")] == [
-    0, 1, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12]  # fmt: skip
+# ADSB_VEHICLE's values in wire order, as ``add_wire`` indexes a ``Row``'s values
+assert tuple(mavlink.MAVLink_adsb_vehicle_message.ordered_fieldnames) == (
+    "ICAO_address", "lat", "lon", "altitude", "heading", "hor_velocity", "ver_velocity", "flags", "squawk",
+    "altitude_type", "callsign", "emitter_type", "tslc")  # fmt: skip
 
 
 @dataclass

@@ -264,19 +264,16 @@ def deliver(link: Any, msgs: list[Any], handler: Callable[[MAVLinkMessage, Any],
         row = type(msg) is tuple
         if row:
             _, system, component, _, frame = msg
-            if tap is not None:
-                tap(frame)
-            seen.add((system, component))
+            handle = link.row_handler
         else:
-            if tap is not None:
-                tap(bytes(msg.get_msgbuf()))
-            seen.add((msg.get_srcSystem(), msg.get_srcComponent()))
+            system, component, handle = msg.get_srcSystem(), msg.get_srcComponent(), handler
+            frame = bytes(msg.get_msgbuf()) if tap is not None else b""
+        if tap is not None:
+            tap(frame)
+        seen.add((system, component))
         try:
-            if row:
-                link.row_handler(msg, link)
-            else:
-                handler(msg, link)
+            handle(msg, link)
         except Exception:
-            link.stats["handler_errors"] += 1
+            stats["handler_errors"] += 1
             name = mavlink.mavlink_map[msg[0]].msgname if row else msg.get_type()
             _log.exception("%s: error handling %s", link.name, name)

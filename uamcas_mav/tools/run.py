@@ -345,6 +345,43 @@ def metrics(
     return result
 
 
+#: intervals between truth samples whose CPAs are taken at once (x intruders x 3 floats a few arrays each)
+CPA_CHUNK = 2048
+
+
+def truth_cpa(
+    t: np.ndarray, own: np.ndarray, intr: np.ndarray, env: Envelope, chunk: int = CPA_CHUNK
+) -> tuple[tuple[float, float, float, float], bool, bool]:
+    """The continuous CPA inside each interval between truth samples, every intruder: the closest (distance,
+    horizontal, vertical, time; the first interval and intruder that reach it), and whether any came inside
+    the collision or the warning envelope. An intruder not in the sky at either end of an interval (NaN
+    truth, as ``uamcas emit`` logs before it appears) has no CPA in it. Intervals at once, in chunks: the
+    same arithmetic element by element as one interval at a time."""
+    best = (math.inf, math.inf, math.inf, math.nan)
+    collision = warning = False
+    if intr.ndim != 3 or not intr.shape[1]:
+        return best, collision, warning
+    n = intr.shape[1]
+    for a in range(0, len(t) - 1, chunk):
+        b = min(a + chunk, len(t) - 1)
+        dt = t[a + 1 : b + 1] - t[a:b]
+        keep = dt > 0  # the touch-down sample can share the last sensor sample's time
+        rel = intr[a:b] - own[a:b, None, :]
+        relv = (intr[a + 1 : b + 1] - own[a + 1 : b + 1, None, :] - rel) / np.where(keep, dt, 1.0)[:, None, None]
+        ok = (np.isfinite(rel).all(axis=2) & np.isfinite(relv).all(axis=2) & keep[:, None]).ravel()
+        horizon = np.repeat(dt, n)
+        c = cpa(np.where(ok[:, None], rel.reshape(-1, 3), 1e12), np.where(ok[:, None], relv.reshape(-1, 3), 0.0),
+                horizon)  # fmt: skip
+        dist = np.where(ok, c.distance_m, math.inf)  # an interval with no intruder in the sky has no CPA
+        i = int(np.argmin(dist))
+        if dist[i] < best[0]:
+            k = a + i // n
+            best = (float(c.distance_m[i]), float(c.horizontal_m[i]), float(c.vertical_m[i]), float(t[k] + c.t_s[i]))
+        h, v = c.horizontal_m, c.vertical_m
+        collision |= bool(((h <= env.collision_m) & (v <= env.collision_half_height_m)).any())  # (1e12 m: never)
+        warning |= bool(((h <= env.warning_m) & (v <= env.warning_half_height_m)).any())
+    return best, collision, warning
+
 def main(args: argparse.Namespace) -> int:
     islands = load_islands()
     if args.mode == "inprocess" and args.stack is not None:
@@ -381,41 +418,3 @@ def main(args: argparse.Namespace) -> int:
     else:
         print(text)
     return 0
-
-
-#: intervals between truth samples whose CPAs are taken at once (x intruders x 3 floats a few arrays each)
-CPA_CHUNK = 2048
-
-
-def truth_cpa(
-    t: np.ndarray, own: np.ndarray, intr: np.ndarray, env: Envelope, chunk: int = CPA_CHUNK
-) -> tuple[tuple[float, float, float, float], bool, bool]:
-    """The continuous CPA inside each interval between truth samples, every intruder: the closest (distance,
-    horizontal, vertical, time; the first interval and intruder that reach it), and whether any came inside
-    the collision or the warning envelope. An intruder not in the sky at either end of an interval (NaN
-    truth, as ``uamcas emit`` logs before it appears) has no CPA in it. Intervals at once, in chunks: the
-    same arithmetic element by element as one interval at a time."""
-    best = (math.inf, math.inf, math.inf, math.nan)
-    collision = warning = False
-    if intr.ndim != 3 or not intr.shape[1]:
-        return best, collision, warning
-    for a in range(0, len(t) - 1, chunk):
-        b = min(a + chunk, len(t) - 1)
-        dt = t[a + 1 : b + 1] - t[a:b]
-        keep = dt > 0  # the touch-down sample can share the last sensor sample's time
-        rel = intr[a:b] - own[a:b, None, :]
-        relv = (intr[a + 1 : b + 1] - own[a + 1 : b + 1, None, :] - rel) / np.where(keep, dt, 1.0)[:, None, None]
-        ok = (np.isfinite(rel).all(axis=2) & np.isfinite(relv).all(axis=2) & keep[:, None]).ravel()
-        n = intr.shape[1]
-        horizon = np.repeat(dt, n)
-        c = cpa(np.where(ok[:, None], rel.reshape(-1, 3), 1e12), np.where(ok[:, None], relv.reshape(-1, 3), 0.0),
-                horizon)  # fmt: skip
-        dist = np.where(ok, c.distance_m, math.inf)  # an interval with no intruder in the sky has no CPA
-        i = int(np.argmin(dist))
-        if dist[i] < best[0]:
-            k = a + i // n
-            best = (float(c.distance_m[i]), float(c.horizontal_m[i]), float(c.vertical_m[i]), float(t[k] + c.t_s[i]))
-        h, v = c.horizontal_m, c.vertical_m
-        collision |= bool(((h <= env.collision_m) & (v <= env.collision_half_height_m)).any())  # (1e12 m: never)
-        warning |= bool(((h <= env.warning_m) & (v <= env.warning_half_height_m)).any())
-    return best, collision, warning
