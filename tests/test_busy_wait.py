@@ -57,10 +57,13 @@ def _selects_around_a_datagram(busy_wait: bool) -> tuple[float, list[tuple[float
 
 def test_a_busy_link_polls_for_its_window_after_a_datagram_then_sleeps_again() -> None:
     handled, calls = _selects_around_a_datagram(busy_wait=True)
-    window = [timeout for at, timeout in calls if at < handled + BUSY_WAIT_S * 0.8]
-    assert len(window) >= 20 and all(t == 0 for t in window)  # polled: never asked to sleep in the window
+    asleep = [i for i, (_, t) in enumerate(calls) if t is None or t > 0.05]  # until the test's own timer
+    # Polled through the window: the loop was never asked to sleep before it had passed. Counted by the
+    # clock, not by the polls, which a loaded machine (CI's parallel workers) may deschedule for most of it.
+    assert asleep and calls[asleep[0]][0] >= handled + BUSY_WAIT_S
+    assert sum(t == 0 for _, t in calls[: asleep[0]]) >= 2
     after = [timeout for at, timeout in calls if at >= handled + BUSY_WAIT_S]
-    asleep = [i for i, t in enumerate(after) if t is None or t > 0.05]  # until the test's own timer
+    asleep = [i for i, t in enumerate(after) if t is None or t > 0.05]
     assert asleep and asleep[0] <= 20  # a few polls late at most (the window starts when the poller runs)
     assert sum(t == 0 for t in after[asleep[0] :]) <= 5  # and not polling any more
 
