@@ -35,6 +35,7 @@ from mavsdk.plugins.telemetry import FlightMode
 from uamcas_mav.geo.frame import geodesic_distance_m
 from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
+from uamcas_mav.mavlink.udp import own_udp_drops
 
 LEVELS = ("none", "caution", "warning", "collision")
 MAV_AUTOPILOT_PX4 = 12
@@ -255,7 +256,15 @@ class Encounter:
         k = modes.index("MISSION") if "MISSION" in modes else -1
         back = k >= 0 and avoid_mode in modes[k:] and "MISSION" in modes[modes.index(avoid_mode, k) :]
         trail = ">".join(modes)
-        return Check(said and back, f"{label} {'seen' if said else 'NOT announced'} ({trail})")
+        heard = "seen" if said else f"NOT announced{self._link_losses()}"
+        return Check(said and back, f"{label} {heard} ({trail})")
+
+    @staticmethod
+    def _link_losses() -> str:
+        """A STATUSTEXT is sent once: when it is missing, say whether this link's socket lost datagrams
+        (a GCS starved of the processor while the autopilot streams at a SITL's speed-up)."""
+        drops = own_udp_drops()
+        return f" (the GCS link's socket dropped {drops} datagrams)" if drops else ""
 
     def mission_completed(self) -> Check:
         p = self.flight.progress

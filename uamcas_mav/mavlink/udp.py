@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import socket
 import time
 from collections import Counter
@@ -42,6 +43,21 @@ def port_kernel_drops(port: int) -> int | None:
             f = line.split()
             if f[1].endswith(tail):
                 return int(f[-1])
+    return None
+
+
+def own_udp_drops() -> int | None:
+    """Datagrams the kernel dropped on this process's UDP sockets (a library's, e.g. MAVSDK's, too):
+    matched by socket inode in /proc/net/udp; None where that cannot be read."""
+    inodes = set()
+    with contextlib.suppress(OSError):
+        for fd in os.listdir("/proc/self/fd"):
+            with contextlib.suppress(OSError):
+                target = os.readlink(f"/proc/self/fd/{fd}")
+                if target.startswith("socket:["):
+                    inodes.add(target[8:-1])
+        with open("/proc/net/udp") as fh:
+            return sum(int(f[-1]) for f in (line.split() for line in fh.read().splitlines()[1:]) if f[9] in inodes)
     return None
 
 

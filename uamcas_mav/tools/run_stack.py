@@ -21,7 +21,9 @@ time of the same route without CAS; otherwise it is null.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import subprocess
 import tempfile
@@ -117,6 +119,7 @@ def fly_on_stack(
             cmd = [a.replace("{connect}", mavsdk_url(sp.gcs_url)) for a in pilot]
             with (work / "pilot.log").open("w") as fh:
                 procs.append(pilot_proc := subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, text=True))
+            _ground_station_priority(pilot_proc.pid)
         elif not cas or gcs_start:
             items = stack_mission(route_mission(islands.geography, scenario.route), CONVENTION[stack])
             gcs.fly_mission(sp.gcs_url, items)
@@ -149,6 +152,19 @@ def mavsdk_url(url: str) -> str:
 
 #: daemon log lines after which the flight will not happen: give up at once, not at the time-out
 NO_FLIGHT = ("mission upload refused", "mission start MISSION_START", "arming COMPONENT_ARM_DISARM", "flight postponed")
+
+
+#: the pilot program's nice value where this user may raise its priority (root: CI)
+PILOT_NICE = -10
+
+
+def _ground_station_priority(pid: int) -> None:
+    """A ground station has a computer of its own; here it shares two with the SITL, the daemon and, in
+    CI, other tests. Starved, its UDP socket overflows at a SITL's speed-up (PX4's GCS link at 5x: 1,928
+    datagrams lost in one loaded flight, a STATUSTEXT among them). Raised before its threads start,
+    which inherit it; left as it is where the user may not."""
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, pid, PILOT_NICE)
 
 
 def _wait_flight(
@@ -191,4 +207,3 @@ def _wait_text(log: Path, text: str, proc: subprocess.Popen, timeout_s: float = 
             return
         time.sleep(0.05)
     raise UamcasError(f"{log.stem} did not come up within {timeout_s:.0f} s; see {log}")
-
