@@ -128,3 +128,53 @@ def test_a_track_out_of_reach_never_conflicts(tracks, own_vel, horizon_s) -> Non
     flagged = conflicts(v, own_pos, pos, vel, env, horizon_s)
     reach = within_reach(pos, vel, own_pos, math.hypot(v[0], v[1]), env, horizon_s)
     assert not (flagged & ~reach).any()
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(st.floats(0.0, 2.5), st.floats(0.85, 1.15)),  # range, in caution reaches (and at its edge)
+            st.floats(0.0, 2 * math.pi), st.one_of(st.floats(-2.0, 2.0), st.floats(-1.1, 1.1)),  # bearing, dz
+            st.floats(0.0, 24.0), st.floats(0.0, 2 * math.pi),  # speed (a drone's gate: 25 m/s), course
+        ),
+        min_size=1, max_size=20,
+    ),
+    st.sampled_from(["vectored_thrust", "multicopter", "lift_cruise"]),
+)  # fmt: skip
+def test_the_threats_are_every_track_s_judged_in_full(islands, scene, configuration) -> None:
+    """The engine judges the envelopes only for the tracks within the caution envelope's reach; what it
+    finds must be what judging every track in full finds (the level, the closing rule) and the track it
+    acts on the most urgent of them all."""
+    engine = AirborneEngine(islands, configuration)
+    env0 = islands.configurations[configuration].envelope
+    tracks = []
+    for k, (r, b, dz, speed, course) in enumerate(scene):
+        p0 = np.array([r * env0.caution_reach_m * math.sin(b), r * env0.caution_reach_m * math.cos(b) + 400.0,
+                       Z + dz * env0.caution_half_height_m])  # fmt: skip
+        tracks.append((k + 1, p0, np.array([speed * math.sin(course), speed * math.cos(course), 0.0])))
+    results = fly(engine, tracks, until_s=3.6)  # past the DETECT window: every track trusted
+    ids = np.array([i for i, _, _ in tracks])
+    vel = np.array([v for _, _, v in tracks]).T
+
+    def judged_in_full(t: float) -> tuple[np.ndarray, np.ndarray]:
+        o = own(t)
+        rel = np.array([p0 + v * t for _, p0, v in tracks]).T - np.array([[o.x_m], [o.y_m], [o.z_m]])
+        horiz = np.hypot(rel[0], rel[1])
+        env = engine.envelope_for(o)
+        level = env.levels(horiz, rel[2], engine._ahead(env, o, rel))
+        closing = (rel * (vel - np.array([[o.ve_m_s], [o.vn_m_s], [o.vu_m_s]]))).sum(axis=0)
+        rng = np.hypot(horiz, rel[2])
+        return level - ((level == 1) & (closing > islands.manoeuvres.airborne.closing_tolerance_m_s * rng)), rng
+
+    threat, _ = judged_in_full(3.6)
+    expected = {int(i): int(lv) for i, lv in zip(ids, threat, strict=True) if lv >= 1}
+    if engine.quiet:
+        assert not expected
+    else:
+        assert {i: lv for i, (lv, _, _) in engine.threats().items()} == expected
+    acting = [(r.t_s, c) for r in results for c in r.phase_changes if c.target in (Phase.TACTICAL, Phase.EMERGENCY)]
+    if acting:  # the first manoeuvre is for the most urgent track of all
+        t, change = acting[0]
+        threat, rng = judged_in_full(t)
+        assert change.track_id == int(ids[int(np.where(threat >= 1, threat * 1e9 - rng, -np.inf).argmax())])

@@ -116,6 +116,7 @@ class AirborneEngine:
         self._in_collision: set[int] = set()
         self._recovered_from: int | None = None  # the track the last clear of conflict was about
         self._threat_src: tuple[np.ndarray, ...] | None = None
+        self._horiz = np.zeros(0)  # this step's horizontal distances, row by row (the branches' reach check)
         self._quiet = False
         self.collision_events = 0
         self._sensor_range_m = sensor_range_m
@@ -230,26 +231,34 @@ class AirborneEngine:
             ):
                 self._quiet = True
                 return  # quiet sky (diverting too): every track trusted and outside the caution radius
-            rng = np.hypot(horiz, rel3[2])
+            # Only a track within the caution envelope's reach can be inside an envelope: the levels are
+            # judged for those (the rest are NONE), some 20 array operations over a few rows instead of
+            # every row (1,000 tracks far off and the first threat: the step that decides the most).
+            near = np.flatnonzero(horiz <= env.caution_reach_m)
+            rel_n, horiz_n = rel3[:, near], horiz[near]
+            rng = np.hypot(horiz_n, rel_n[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").
-            rate_x_rng = _ONES3 @ (rel3 * (T.vel3 - own_col[:, 1:]))
-            level = env.levels(horiz, rel3[2], self._ahead(env, own, rel3))
+            rate_x_rng = _ONES3 @ (rel_n * (T.vel3[:, near] - own_col[:, 1:]))
+            level = env.levels(horiz_n, rel_n[2], self._ahead(env, own, rel_n))
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
-            threat = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
+            threat_n = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
             if T.suspect_until > -math.inf:  # a suspect has alerted; it drives nothing until confirmed
-                threat = np.where(T.confirm_at > -np.inf, NONE, threat)
-            urgency = threat * 1e9 - rng
-            top = int(urgency.argmax())
-            top_level = int(threat[top])
+                threat_n = np.where(T.confirm_at[near] > -np.inf, NONE, threat_n)
+            threat = np.zeros(T.size, np.int64)
+            threat[near] = threat_n
+            urgency = threat_n * 1e9 - rng  # of the near rows: the most urgent is one of them
+            k = int(urgency.argmax()) if near.size else -1
+            top, top_level = (int(near[k]), int(threat_n[k])) if near.size else (-1, NONE)
             pos, rel = pos3.T, rel3.T  # (n, 3) views for the branches below
             # Kept as this step's arrays; turned into a dict only if someone asks (the daemon, at 1 Hz).
             self._threat_src = (T.track_id, threat, horiz, rel3[2]) if top_level >= CAUTION else None
         else:
             self._threat_src = None
             pos = rel = np.zeros((0, 3))
-            threat = np.zeros(0, np.int64)
-            urgency = np.zeros(0)
+            threat = threat_n = np.zeros(0, np.int64)
+            near, urgency, horiz = np.zeros(0, np.intp), np.zeros(0), np.zeros(0)
             top, top_level = -1, NONE
+        self._horiz = horiz
 
         if top_level == COLLISION or self._in_collision:
             self._record_collisions(now_s, T.track_id[threat == COLLISION], out)
@@ -266,9 +275,9 @@ class AirborneEngine:
             if trusted is None:  # the steady state: the most urgent track is a trusted one
                 self._tactical(now_s, own, top, pos, env, out)
                 return
-            trusted_threat = (threat >= CAUTION) & trusted
+            trusted_threat = (threat_n >= CAUTION) & trusted[near]
             if trusted_threat.any():
-                i = int(np.argmax(np.where(trusted_threat, urgency, -np.inf)))
+                i = int(near[np.argmax(np.where(trusted_threat, urgency, -np.inf))])
                 self._tactical(now_s, own, i, pos, env, out)
                 return
         pending = self._pending_detect(threat, trusted, rel, own_vel, env)
@@ -548,7 +557,7 @@ class AirborneEngine:
         vel_all = self._tracks.vel
         own_pos = own.position()
         bound = max(own.ground_speed_m_s, self._cfg.cruise_m_s)  # the fastest candidate's horizontal speed
-        near = within_reach(pos, vel_all, own_pos, bound, env, horizon)
+        near = within_reach(pos, vel_all, own_pos, bound, env, horizon, self._horiz)
         near[i] = False
         o_pos, o_vel = pos[near], vel_all[near]
         chosen: Action | None = None

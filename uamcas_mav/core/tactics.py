@@ -91,12 +91,15 @@ def within_reach(
     own_speed_bound_m_s: float,
     envelope: Envelope,
     horizon_s: float,
+    horizontal: NDArray[np.float64] | None = None,
 ) -> NDArray[np.bool_]:
     """The tracks ``conflicts`` could flag for any ownship velocity of at most ``own_speed_bound_m_s``
     horizontally: at the CPA the horizontal distance is at least today's less the closing speed's bound
-    times the horizon. The rest need no CPA (1,000 tracks 20 km off: the check costs a handful)."""
+    times the horizon. The rest need no CPA (1,000 tracks 20 km off: the check costs a handful).
+    ``horizontal``: each track's horizontal distance from ``own_pos``, where the caller has it."""
     closing = np.hypot(track_vel[:, 0], track_vel[:, 1]) + own_speed_bound_m_s
-    horizontal = np.hypot(track_pos[:, 0] - own_pos[0], track_pos[:, 1] - own_pos[1])
+    if horizontal is None:
+        horizontal = np.hypot(track_pos[:, 0] - own_pos[0], track_pos[:, 1] - own_pos[1])
     return horizontal <= closing * horizon_s + envelope.warning_m + 1.0  # 1 m for rounding
 
 
