@@ -54,7 +54,7 @@ from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.mavlink.statustext import statustext_chunks
-from uamcas_mav.mavlink.udp import UdpLink
+from uamcas_mav.mavlink.udp import MAX_BURST_S, UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
 from uamcas_mav.tools.health import write_status
 
@@ -205,6 +205,7 @@ class Daemon:
                     link.tap = self.tlog.write
                 link.on_burst = self._burst
                 if isinstance(link, UdpLink):
+                    link.burst_s = None if self.lockstep else MAX_BURST_S
                     link.on_foreign = self._foreign
                     link.take_rows(ADSB_ROWS, self._on_adsb_row)
                 if self.traffic_endpoint is not None:
@@ -215,6 +216,7 @@ class Daemon:
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
                     if isinstance(traffic, UdpLink):
+                        traffic.burst_s = None if self.lockstep else MAX_BURST_S
                         traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
                 self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
                 pacing = "lockstep" if self.lockstep else "free-running"

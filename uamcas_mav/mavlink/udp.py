@@ -28,6 +28,10 @@ Tap = Callable[[bytes], None]  # sees every frame sent and every good frame rece
 _log = logging.getLogger(__name__)
 RCVBUF_BYTES = 8 << 20  # asked for; Linux caps it at net.core.rmem_max
 MAX_BURST = 500  # datagrams per wake-up: bounds how old the first of a burst is at its step (~20 ms)
+#: ``burst_s``, a free-running daemon's: a burst also ends after this long. Starved of the processor (CI,
+#: PX4 at 5x beside other SITLs), a daemon handled 180 datagrams a second: 500 made one step every 2.8 s,
+#: and PX4 left OFFBOARD for want of its setpoints (the step sends them)
+MAX_BURST_S = 0.02
 MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: within a path MTU of 1,500
 #: ``busy_wait``: how long after a datagram the loop keeps polling for the next before it may sleep; a
 #: lockstep peer's turn takes ~0.2-0.5 ms, so the pair stays awake through a flight and idles after it
@@ -90,6 +94,9 @@ class UdpLink:
         self.systems_seen: set[tuple[int, int]] = set()  # (system, component) heard on this link
         self.tap: Tap | None = None
         self.on_burst: Callable[[], None] | None = None
+        #: a burst ends after this many seconds of reading too (None: after MAX_BURST datagrams only; a
+        #: lockstep SITL reads by the sim's steps, never by the wall clock)
+        self.burst_s: float | None = None
         #: udpin: a datagram from an address other than the peer's, before it is dropped (an alert's chance)
         self.on_foreign: Callable[[bytes, tuple[str, int]], None] | None = None
         #: message ids decoded as rows (``Codec.decode``) and handed to ``row_handler``, not ``handler``:
@@ -141,6 +148,7 @@ class UdpLink:
         sock = self._sock
         if sock is None:
             return
+        until = None if self.burst_s is None else time.monotonic() + self.burst_s
         for n in range(MAX_BURST):
             try:
                 data, addr = sock.recvfrom(65536)
@@ -152,6 +160,9 @@ class UdpLink:
                 self.stats["recv_errors"] += 1
                 break
             self._received(data, addr)
+            if until is not None and time.monotonic() > until:
+                self.stats["bursts_cut"] += 1  # the rest waits for the next wake-up, after the step
+                break
         if self._heard is not None:
             self._heard.set()
         if self.on_burst is not None:
