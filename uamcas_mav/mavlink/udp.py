@@ -51,7 +51,7 @@ def port_kernel_drops(port: int) -> int | None:
 
 
 def own_udp_drops() -> int | None:
-    """Datagrams the kernel dropped on this process's UDP sockets (a library's, e.g. MAVSDK's, too):
+    """Datagrams the kernel dropped on this process's IPv4 UDP sockets (a library's, e.g. MAVSDK's, too):
     matched by socket inode in /proc/net/udp; None where that cannot be read."""
     inodes = set()
     with contextlib.suppress(OSError):
