@@ -30,7 +30,6 @@ def _bursts(burst_s: float | None, datagrams: int = 100, handling_s: float = 0.0
         link.burst_s = burst_s
         link.on_burst = lambda: bursts.append(handled[0] - sum(bursts))
         async with link:
-            link._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # type: ignore[union-attr]
             hb = Codec(1, 1).encode(Codec(1, 1).mav.heartbeat_encode(2, 3, 0, 0, 4))
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
                 for _ in range(datagrams):

@@ -204,8 +204,9 @@ class Daemon:
                 if self.tlog is not None:
                     link.tap = self.tlog.write
                 link.on_burst = self._burst
+                burst_s = None if self.lockstep else MAX_BURST_S  # lockstep: the sim's steps, not the wall's
                 if isinstance(link, UdpLink):
-                    link.burst_s = None if self.lockstep else MAX_BURST_S
+                    link.burst_s = burst_s
                     link.on_foreign = self._foreign
                     link.take_rows(ADSB_ROWS, self._on_adsb_row)
                 if self.traffic_endpoint is not None:
@@ -216,7 +217,7 @@ class Daemon:
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
                     if isinstance(traffic, UdpLink):
-                        traffic.burst_s = None if self.lockstep else MAX_BURST_S
+                        traffic.burst_s = burst_s
                         traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
                 self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
                 pacing = "lockstep" if self.lockstep else "free-running"

@@ -38,16 +38,18 @@ MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: wi
 BUSY_WAIT_S = 0.005
 
 
+def _udp_sockets() -> list[list[str]] | None:
+    """/proc/net/udp's rows, split (local address 1, inode 9, drops last); None where it cannot be read."""
+    with contextlib.suppress(OSError), open("/proc/net/udp") as fh:
+        return [line.split() for line in fh.read().splitlines()[1:]]
+    return None
+
+
 def port_kernel_drops(port: int) -> int | None:
     """Datagrams the kernel dropped on the UDP socket bound to ``port`` (its receive buffer full), from
     /proc/net/udp; None where that cannot be read or holds no such socket."""
     tail = f":{port:04X}"
-    with contextlib.suppress(OSError), open("/proc/net/udp") as fh:
-        for line in fh.read().splitlines()[1:]:
-            f = line.split()
-            if f[1].endswith(tail):
-                return int(f[-1])
-    return None
+    return next((int(f[-1]) for f in _udp_sockets() or [] if f[1].endswith(tail)), None)
 
 
 def own_udp_drops() -> int | None:
@@ -60,9 +62,8 @@ def own_udp_drops() -> int | None:
                 target = os.readlink(f"/proc/self/fd/{fd}")
                 if target.startswith("socket:["):
                     inodes.add(target[8:-1])
-        with open("/proc/net/udp") as fh:
-            return sum(int(f[-1]) for f in (line.split() for line in fh.read().splitlines()[1:]) if f[9] in inodes)
-    return None
+    rows = _udp_sockets()
+    return None if rows is None else sum(int(f[-1]) for f in rows if f[9] in inodes)
 
 
 class UdpLink:
