@@ -165,7 +165,7 @@ def cpu_s(pid: int) -> float:
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = False) -> dict:
+def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = False, slices: int = 10) -> dict:
     islands = load_islands()
     frame = islands.geography.frame
     origin = (frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_amsl_m)
@@ -186,6 +186,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
     bar = tqdm(total=trials, desc=f"latency, {n_tracks} tracks", unit="trial")
     seen = 0
     deadline = Deadline(30.0 * trials + 60.0, f"{trials} latency trials with {n_tracks} tracks")
+    cpu0, wall0 = cpu_s(proc.pid), time.perf_counter()
     try:
         while len(latencies) < trials:
             deadline.check()
@@ -200,7 +201,7 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
                 ap.heartbeat()
                 rss.append(rss_mb(proc.pid))
             ap.position()
-            spread(background, 0.08, ap.send)  # the sensor's updates spread over the tick, as a real one's are
+            spread(background, 0.08, ap.send, slices)  # the sensor's updates spread over the tick, as a real one's are
             age = time.perf_counter() - state["since"]
             phase = state["phase"]
             new = ap.commands[seen:]
@@ -240,11 +241,13 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
                 trial_id += 1
                 state.update(phase="settle", since=time.perf_counter())
         bar.close()
-        result: dict = {"tracks": n_tracks, "trials": trials}
+        busy = (cpu_s(proc.pid) - cpu0) / (time.perf_counter() - wall0)
+        result: dict = {"tracks": n_tracks, "trials": trials, "slices": slices, "daemon_cpu_pct": round(100 * busy)}
         for k, where in enumerate(("wire", "bench")):
             lat = np.array([pair[k] for pair in latencies])
             result.update({f"{where}_{q}_ms": round(float(np.percentile(lat, p)), 3)
                            for q, p in (("p50", 50), ("p90", 90), ("p99", 99), ("max", 100))})  # fmt: skip
+        result["wire_all_ms"] = sorted(round(w, 3) for w, _ in latencies)
         result["rss_max_mb"] = max(rss)
         if ingest:
             result.update(ingest_rate(ap, proc.pid, port))
@@ -253,13 +256,15 @@ def run(n_tracks: int, trials: int, work: Path, ingest: bool, busy_wait: bool = 
         stop(proc)
     s = json.loads((logs / "stats.json").read_text())
     result["kernel_drops"] = s["link"].get("kernel_drops")
+    result["steps"] = s["daemon"]["steps"]
+    result["gc"] = s.get("gc")
     result["handler_errors"] = s["link"].get("handler_errors", 0)
     return result
 
 
-def spread(frames: list[bytes], over_s: float, send) -> None:
-    """Send ``frames`` evenly over ``over_s`` seconds (in 10 slices)."""
-    n = max(1, len(frames) // 10)
+def spread(frames: list[bytes], over_s: float, send, slices: int = 10) -> None:
+    """Send ``frames`` evenly over ``over_s`` seconds, in ``slices`` slices."""
+    n = max(1, len(frames) // slices)
     t0 = time.perf_counter()
     for k in range(0, len(frames), n):
         for f in frames[k : k + n]:
@@ -348,6 +353,9 @@ def main() -> None:
     p.add_argument("--no-ingest", action="store_true", help="latency only (ingest runs with the largest count)")
     p.add_argument("--signed", action="store_true", help="the signed ingest only (item 4 above)")
     p.add_argument("--busy-wait", action="store_true", help="the daemon polls its link, not sleeping")
+    p.add_argument("--slices", type=int, default=10,
+                   help="the background's reports in this many slices a tick (1,000 with 1,000 tracks: one "
+                        "datagram at a time, as a receiver sends them)")  # fmt: skip
     a = p.parse_args()
     print(machine())
     work = Path(tempfile.mkdtemp(prefix="uamcas-bench-daemon-"))
@@ -355,7 +363,10 @@ def main() -> None:
         print(json.dumps(ingest_signed(work)))
         return
     top = max(a.tracks)
-    rows = [run(n, a.trials, work, ingest=n == top and not a.no_ingest, busy_wait=a.busy_wait) for n in a.tracks]
+    rows = [
+        run(n, a.trials, work, ingest=n == top and not a.no_ingest, busy_wait=a.busy_wait, slices=a.slices)
+        for n in a.tracks
+    ]
     for r in rows:
         print(json.dumps({k: round(v, 3) if isinstance(v, float) else v for k, v in r.items()}))
 

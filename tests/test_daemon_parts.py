@@ -4,6 +4,7 @@ pilot hand-over, the link watch; and the stream links (TCP, serial over a real p
 from __future__ import annotations
 
 import asyncio
+import gc
 import math
 import os
 import tty
@@ -21,6 +22,7 @@ from uamcas_mav.daemon.authority import STALE_HEARTBEATS, Authority
 from uamcas_mav.daemon.confirm import MAX_ATTEMPTS, CommandTracker
 from uamcas_mav.daemon.inputs import FEW_TO_CONVERT, OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
+from uamcas_mav.daemon.pauses import GcPauses
 from uamcas_mav.daemon.stacks import ArduPilotHandler, Px4Handler, handler_for
 from uamcas_mav.daemon.stacks.px4 import MISSION, OFFBOARD, px4_mode
 from uamcas_mav.mavlink.codec import Codec
@@ -325,3 +327,21 @@ def test_a_few_reports_convert_bit_for_bit_as_a_batch_does(islands, rows) -> Non
     assert np.array_equal(ids_few, ids_many) and ids_few.dtype == ids_many.dtype
     assert few.shape == many.shape and few.flags.c_contiguous
     assert np.array_equal(few, many, equal_nan=True), np.argwhere(few != many)
+
+
+def test_the_collector_s_pauses_are_counted_by_generation_and_timed() -> None:
+    pauses = GcPauses()
+    pauses.install()
+    try:
+        junk = [[i] for i in range(200_000)]  # something to walk
+        gc.collect(1)
+        gc.collect()
+        del junk
+    finally:
+        pauses.remove()
+    assert pauses.counts["gen1"] >= 1 and pauses.counts["gen2"] >= 1
+    assert 0 < pauses.max_ms <= pauses.total_ms
+    seen = dict(pauses.counts)
+    gc.collect()  # removed: no longer counted
+    assert dict(pauses.counts) == seen
+    assert pauses.report()["max_ms"] == round(pauses.max_ms, 3)

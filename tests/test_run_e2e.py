@@ -63,7 +63,7 @@ def test_busy_waiting_flies_the_same_flight(islands, tmp_path) -> None:
     log = (tmp_path / "b/sitl.log").read_text()
     if len(os.sched_getaffinity(0)) > 1:
         assert re.search(r"lockstep pair on processor\(s\) \(\d+, \d+\), busy-waiting", log), log[-2000:]
-        assert "(lockstep, busy-waiting)" in (tmp_path / "b/daemon.log").read_text()
+        assert "(lockstep, busy-waiting 5 ms after each datagram)" in (tmp_path / "b/daemon.log").read_text()
     else:
         assert "--busy-wait needs two processors" in log
 

@@ -41,6 +41,7 @@ from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
 from uamcas_mav.daemon.params import ParamReader
+from uamcas_mav.daemon.pauses import GcPauses
 from uamcas_mav.daemon.stacks import StackHandler, handler_for
 from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
@@ -54,7 +55,7 @@ from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.mavlink.statustext import statustext_chunks
-from uamcas_mav.mavlink.udp import MAX_BURST_S, UdpLink
+from uamcas_mav.mavlink.udp import BUSY_WAIT_S, FREE_BUSY_WAIT_S, MAX_BURST_S, UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
 from uamcas_mav.tools.health import write_status
 
@@ -120,7 +121,7 @@ class Daemon:
         busy_wait: bool = False,
     ) -> None:
         self.islands = islands
-        self.busy_wait = busy_wait  # the master link polls instead of sleeping (``UdpLink``, a lockstep pair)
+        self.busy_wait = busy_wait  # the master link polls instead of sleeping (a lockstep pair, or the latency)
         self.sensor_range_m = sensor_range_m
         self.signing = signing
         self.status_file = status_file
@@ -191,6 +192,7 @@ class Daemon:
         self._last_state_s = -math.inf
         self._step_pending = False
         self.stats: Counter[str] = Counter()
+        self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
         self._text_id = 0  # the last long STATUSTEXT's id (its chunks share it)
 
     # ------------------------------------------------------------------ run
@@ -198,7 +200,8 @@ class Daemon:
         tasks: list[asyncio.Task[None]] = []
         try:
             async with AsyncExitStack() as stack:
-                master = open_link(self.master, self.codec, self._on_message, "master", busy_wait=self.busy_wait)
+                poll_s = (BUSY_WAIT_S if self.lockstep else FREE_BUSY_WAIT_S) if self.busy_wait else 0.0
+                master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s)
                 link = await stack.enter_async_context(master)
                 self.link = link
                 if self.tlog is not None:
@@ -220,8 +223,10 @@ class Daemon:
                         traffic.burst_s = burst_s
                         traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
                 self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
+                self.gc.install()
                 pacing = "lockstep" if self.lockstep else "free-running"
-                _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, ", busy-waiting" if self.busy_wait else "")
+                polling = f", busy-waiting {poll_s * 1000:.0f} ms after each datagram" if poll_s else ""
+                _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, polling)
                 if self.departure is None:
                     _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
                               "pass --depart-at S for the daemon to start one")  # fmt: skip
@@ -238,6 +243,7 @@ class Daemon:
             self.close()
 
     def close(self) -> None:
+        self.gc.remove()
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             stats = {**self.counters(), "heap": hugepages.heap()}  # read once: /proc walks every mapping
@@ -285,6 +291,7 @@ class Daemon:
             "link_losses": self.watch.losses,
             "tlog": {"frames": self.tlog.frames, **self.tlog.stats} if self.tlog is not None else {},
             "cpu_s": round(time.process_time() - self._cpu0, 3) if self._cpu0 is not None else None,
+            "gc": self.gc.report(),
         }
 
     def _signing_counts(self) -> dict[str, Any]:

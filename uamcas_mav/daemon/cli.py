@@ -74,8 +74,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--busy-wait",
         action="store_true",
-        help="poll the --master UDP link for 5 ms after each datagram instead of sleeping: a lockstep SITL on "
-        "another free processor gets its answers without wake-ups (uamcas run --busy-wait); burns that processor",
+        help="poll the --master UDP link after each datagram instead of sleeping, for 5 ms with --lockstep (a "
+        "lockstep SITL on another free processor gets its answers without wake-ups: uamcas run --busy-wait), else "
+        "for 250 ms (through a sensor's gaps: the decision is not taken cold); burns a processor while data comes",
     )
     p.add_argument("--islands", type=Path, default=None)
     p.add_argument(

@@ -10,10 +10,10 @@ from uamcas_mav.mavlink.udp import Handler, UdpLink
 Link = UdpLink | StreamLink
 
 
-def open_link(endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait: bool = False) -> Link:
-    """``busy_wait`` (UDP only, ``UdpLink``): poll for the next datagram a while after each instead of sleeping."""
+def open_link(endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait_s: float = 0.0) -> Link:
+    """``busy_wait_s`` (UDP only, ``UdpLink``): poll for the next datagram this long after each instead of sleeping."""
     if endpoint.kind in ("udpin", "udpout"):
-        return UdpLink(endpoint, codec, handler, name, busy_wait=busy_wait)
-    if busy_wait:
+        return UdpLink(endpoint, codec, handler, name, busy_wait_s=busy_wait_s)
+    if busy_wait_s > 0:
         raise EndpointError(f"{endpoint}: busy-waiting is for UDP links")
     return StreamLink(endpoint, codec, handler, name)

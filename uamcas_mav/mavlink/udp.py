@@ -33,9 +33,14 @@ MAX_BURST = 500  # datagrams per wake-up: bounds how old the first of a burst is
 #: and PX4 left OFFBOARD for want of its setpoints (the step sends them)
 MAX_BURST_S = 0.02
 MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: within a path MTU of 1,500
-#: ``busy_wait``: how long after a datagram the loop keeps polling for the next before it may sleep; a
-#: lockstep peer's turn takes ~0.2-0.5 ms, so the pair stays awake through a flight and idles after it
+#: ``busy_wait_s``, a lockstep pair's: how long after a datagram the loop keeps polling for the next before
+#: it may sleep; a lockstep peer's turn takes ~0.2-0.5 ms, so the pair stays awake through a flight and
+#: idles after it
 BUSY_WAIT_S = 0.005
+#: a free-running daemon's: through the gaps of a sensor's 10 Hz sweeps and of a 4 Hz own-state stream, so
+#: that it sleeps only when its link goes quiet. A vCPU that sleeps 8 ms between a sensor's bursts took
+#: the next datagram's decision cold (1,000 tracks: p50 0.98 ms, p99 1.51 ms; polling through: 0.70, 0.94)
+FREE_BUSY_WAIT_S = 0.25
 
 
 def _udp_sockets() -> list[list[str]] | None:
@@ -81,7 +86,7 @@ class UdpLink:
     """
 
     def __init__(
-        self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait: bool = False
+        self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait_s: float = 0.0
     ) -> None:
         if endpoint.kind not in ("udpin", "udpout"):
             raise EndpointError(f"{endpoint}: only UDP links are supported here")
@@ -105,7 +110,8 @@ class UdpLink:
         self.row_ids: frozenset[int] = NO_ROWS
         self.row_handler: RowHandler | None = None
         self._corked: list[bytes] | None = None
-        self._heard: asyncio.Event | None = asyncio.Event() if busy_wait else None
+        self.busy_wait_s = busy_wait_s  # > 0: poll this long after each datagram before sleeping (_keep_polling)
+        self._heard: asyncio.Event | None = asyncio.Event() if busy_wait_s > 0 else None
         self._poller: asyncio.Task[None] | None = None
 
     async def __aenter__(self) -> UdpLink:
@@ -170,7 +176,7 @@ class UdpLink:
             self.on_burst()
 
     async def _keep_polling(self) -> None:
-        """``busy_wait``: after each datagram, for ``BUSY_WAIT_S``, a task that reads the socket and yields
+        """``busy_wait_s``: after each datagram, for that long, a task that reads the socket and yields
         at once, so the loop never sleeps in its select: a reply within that costs no wake-up. A lockstep
         pair on two processors (``uamcas run --busy-wait``) spends most of a handshake's wait on the
         wake-ups otherwise (on a VM, one across processors is a hypervisor exit); this burns the
@@ -180,12 +186,13 @@ class UdpLink:
         while True:
             await heard.wait()
             heard.clear()
-            until = time.monotonic() + BUSY_WAIT_S
+            window = self.busy_wait_s
+            until = time.monotonic() + window
             while time.monotonic() < until:
                 self.read_ready()  # itself: through the loop's select and a callback a poll cost twice as much
                 if heard.is_set():
                     heard.clear()
-                    until = time.monotonic() + BUSY_WAIT_S
+                    until = time.monotonic() + window
                 await asyncio.sleep(0)
 
     @property
