@@ -100,6 +100,7 @@ class AirborneEngine:
         self._islands = islands
         self._cfg = islands.configurations[configuration]
         self._hover_speed = islands.configurations.hover_speed_m_s
+        self._vertical_envelope = islands.configurations.vertical_envelope
         self._params = islands.manoeuvres.airborne
         self._direction = islands.manoeuvres.direction
         self._tracking = islands.intruders.tracking
@@ -149,8 +150,8 @@ class AirborneEngine:
 
     def envelope_for(self, own: OwnState) -> Envelope:
         """Forward-flight envelope, or the vertical-flight one while (nearly) hovering (SPEC Island 2)."""
-        if own.ground_speed_m_s < self._islands.configurations.hover_speed_m_s:
-            return self._islands.configurations.vertical_envelope
+        if own.ground_speed_m_s < self._hover_speed:
+            return self._vertical_envelope
         return self._cfg.envelope
 
     # ------------------------------------------------------------------ step
@@ -212,7 +213,7 @@ class AirborneEngine:
     def _airborne(self, now_s: float, own: OwnState, out: _Out) -> None:
         T = self._tracks
         env = self.envelope_for(own)
-        own_col = np.array([[own.x_m, own.ve_m_s], [own.y_m, own.vn_m_s], [own.z_m, own.vu_m_s]])
+        own_col = np.array((own.x_m, own.ve_m_s, own.y_m, own.vn_m_s, own.z_m, own.vu_m_s)).reshape(3, 2)
         own_vel = own_col[:, 1]
         if T.has_births:
             self._judge_births(now_s, own, env, own_col, out)
@@ -234,7 +235,7 @@ class AirborneEngine:
             # Only a track within the caution envelope's reach can be inside an envelope: the levels are
             # judged for those (the rest are NONE), some 20 array operations over a few rows instead of
             # every row (1,000 tracks far off and the first threat: the step that decides the most).
-            near = np.flatnonzero(horiz <= env.caution_reach_m)
+            near = (horiz <= env.caution_reach_m).nonzero()[0]  # flatnonzero's result, without its wrappers
             rel_n, horiz_n = rel3[:, near], horiz[near]
             rng = np.hypot(horiz_n, rel_n[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").

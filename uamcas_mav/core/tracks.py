@@ -155,7 +155,7 @@ class TrackTable:
     def _no_jump(self, f: NDArray[np.float64]) -> bool:
         """Steady state (every live track, in table order): no report beyond where its speed reaches."""
         d = f[1:4] - self.pos3
-        if float(np.abs(d).max()) <= self._quick_jump_m:  # a 10 Hz sensor's tracks move metres a report
+        if float(np.abs(d, out=d).max()) <= self._quick_jump_m:  # a 10 Hz sensor's tracks move metres a report
             return True
         reach = self._vmax_of(f) * (f[0] - self.t_obs) + self._jump_slack_m
         return bool(((d * d).sum(axis=0) <= reach * reach).all())
