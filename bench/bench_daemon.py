@@ -25,10 +25,13 @@ at 10 Hz in cruise, and N background tracks at 10 Hz each (far off, no threat), 
    and ``--require-signing``, every frame signed (fresh ones: a frame sent twice is a replay), and the
    daemon's count of the frames whose signature it verified.
 
-Run: .venv/bin/python bench/bench_daemon.py [--trials 20] [--busy-wait]
+Run: .venv/bin/python bench/bench_daemon.py [--trials 20] [--tracks 10 1000] [--no-ingest] [--busy-wait] [--slices N]
 
-``--busy-wait``: the daemon started with ``--busy-wait`` (it polls its link for 5 ms after each datagram,
-which with 1,000 tracks at 10 Hz keeps it polling: a processor of its own).
+``--busy-wait``: the daemon started with ``--busy-wait`` (free-running, it polls its link for 250 ms after
+each datagram, which with 1,000 tracks at 10 Hz keeps it polling: a processor of its own).
+
+``--slices N``: the background's reports of a tick sent in N slices (10 by default; 1,000 with 1,000
+tracks: one datagram at a time, as a receiver that forwards each report sends them).
 """
 
 from __future__ import annotations

@@ -38,8 +38,8 @@ MAX_DATAGRAM = 1400  # bytes of frames packed into one datagram while corked: wi
 #: idles after it
 BUSY_WAIT_S = 0.005
 #: a free-running daemon's: through the gaps of a sensor's 10 Hz sweeps and of a 4 Hz own-state stream, so
-#: that it sleeps only when its link goes quiet. A vCPU that sleeps 8 ms between a sensor's bursts took
-#: the next datagram's decision cold (1,000 tracks: p50 0.98 ms, p99 1.51 ms; polling through: 0.70, 0.94)
+#: that it sleeps only when its link goes quiet. A vCPU that slept the 8 ms between a sensor's bursts took
+#: the next datagram's decision cold (1,000 tracks, 20 trials: p50 0.74-0.79 ms with 5 ms, 0.63 polling through)
 FREE_BUSY_WAIT_S = 0.25
 
 
