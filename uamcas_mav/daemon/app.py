@@ -200,14 +200,16 @@ class Daemon:
         tasks: list[asyncio.Task[None]] = []
         try:
             async with AsyncExitStack() as stack:
+                # The links' pacing, lockstep or free-running: how long to poll, and whether the wall clock
+                # ends a burst (lockstep: the sim's steps, never the wall's)
                 poll_s = (BUSY_WAIT_S if self.lockstep else FREE_BUSY_WAIT_S) if self.busy_wait else 0.0
+                burst_s = None if self.lockstep else MAX_BURST_S
                 master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s)
                 link = await stack.enter_async_context(master)
                 self.link = link
                 if self.tlog is not None:
                     link.tap = self.tlog.write
                 link.on_burst = self._burst
-                burst_s = None if self.lockstep else MAX_BURST_S  # lockstep: the sim's steps, not the wall's
                 if isinstance(link, UdpLink):
                     link.burst_s = burst_s
                     link.on_foreign = self._foreign
