@@ -155,15 +155,19 @@ class Encounter:
         items = stack_mission(route_mission(self.islands.geography, route), "px4" if self.px4 else "ardupilot")
         await self.mission.upload_mission([_item(k, it) for k, it in enumerate(items)])
         deadline = time.monotonic() + 120.0
-        while True:  # a stack refuses to arm until its pre-arm checks pass (EKF, GPS)
+        # A stack refuses to arm until its pre-arm checks pass (EKF, GPS); ArduCopter arms in STABILIZE
+        # before its EKF has the position AUTO needs ("Mode change to AUTO failed: requires position"),
+        # and disarms on the ground a few seconds later: both asked again until the start is taken.
+        while True:
             try:
                 await self.action.arm()
-                break
-            except Exception:
+                await self.mission.start_mission()
+                return
+            except Exception as exc:
                 if time.monotonic() > deadline:
                     raise
+                print(f"start refused ({exc}); asking again in 2 s", flush=True)
                 await asyncio.sleep(2.0)
-        await self.mission.start_mission()
 
     async def _learn_mission(self) -> None:
         """Watching: the mission someone else uploaded, read back once the flight is up (MAVSDK's

@@ -11,6 +11,7 @@ import time
 from typing import Any
 
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.mavlink.endpoint import parse_endpoint
@@ -28,7 +29,9 @@ class GcsError(UamcasError):
 def connect(url: str, timeout_s: float = 30.0) -> Any:
     ep = parse_endpoint(url)
     spelled = f"{ep.kind}:{ep.host}:{ep.port}" if ep.kind in ("tcp", "udpin", "udpout") else str(ep)
-    conn = mavutil.mavlink_connection(spelled, source_system=255, source_component=190, autoreconnect=True)
+    conn = _speaking_mavlink2(
+        mavutil.mavlink_connection(spelled, source_system=255, source_component=190, autoreconnect=True)
+    )
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:  # the autopilot's, not any component's (PX4 has several)
         hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
@@ -37,6 +40,18 @@ def connect(url: str, timeout_s: float = 30.0) -> Any:
             return conn
     conn.close()
     raise GcsError(f"{url}: no autopilot HEARTBEAT within {timeout_s:.0f} s")
+
+
+def _speaking_mavlink2(conn: Any) -> Any:
+    """A pymavlink connection speaks MAVLink 1 (and knows no message above id 255, SETUP_SIGNING among
+    them) until the first frame it hears is a MAVLink 2 one — unless an earlier connection in the same
+    process set the process-wide switch. What this station sends must not depend on what ran before it."""
+    if conn.WIRE_PROTOCOL_VERSION != "2.0":
+        mav = mavlink2.MAVLink(conn, srcSystem=conn.source_system, srcComponent=conn.source_component)
+        mav.robust_parsing = conn.robust_parsing
+        conn.mav, conn.WIRE_PROTOCOL_VERSION = mav, mavlink2.WIRE_PROTOCOL_VERSION
+    conn.first_byte = False
+    return conn
 
 
 def set_params(conn: Any, params: dict[str, float], timeout_s: float = 20.0) -> None:
