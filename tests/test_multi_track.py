@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from tests.harness import place, run, start_state
 from tests.test_airborne_table import ROWS, planned_miss
-from uamcas_mav.core.airborne import AirborneEngine
+from uamcas_mav.core.airborne import JUDGE_ALL_UP_TO, AirborneEngine
 from uamcas_mav.core.inputs import OwnState, TrackBatch
 from uamcas_mav.core.outputs import AlertLevel, Hover, TurnTo
 from uamcas_mav.core.phases import Phase
@@ -141,12 +141,14 @@ def test_a_track_out_of_reach_never_conflicts(tracks, own_vel, horizon_s) -> Non
         min_size=1, max_size=20,
     ),
     st.sampled_from(["vectored_thrust", "multicopter", "lift_cruise"]),
+    st.sampled_from([0, JUDGE_ALL_UP_TO]),
 )  # fmt: skip
-def test_the_threats_are_every_track_s_judged_in_full(islands, scene, configuration) -> None:
-    """The engine judges the envelopes only for the tracks within the caution envelope's reach; what it
-    finds must be what judging every track in full finds (the level, the closing rule) and the track it
-    acts on the most urgent of them all."""
+def test_the_threats_are_every_track_s_judged_in_full(islands, scene, configuration, judge_all_up_to) -> None:
+    """The engine judges the envelopes only for the tracks within the caution envelope's reach (a small
+    table whole: both ways drawn); what it finds must be what judging every track in full finds (the
+    level, the closing rule) and the track it acts on the most urgent of them all."""
     engine = AirborneEngine(islands, configuration)
+    engine._judge_all_up_to = judge_all_up_to
     env0 = islands.configurations[configuration].envelope
     tracks = []
     for k, (r, b, dz, speed, course) in enumerate(scene):

@@ -39,6 +39,9 @@ from uamcas_mav.islands.configurations import CAUTION, COLLISION, NONE, WARNING,
 
 Health = Literal["ok", "degraded"]
 _ONES3 = np.ones(3)
+# Up to this many tracks every row is judged, not only those within the caution envelope's reach
+# (bench_engine.py: 10 tracks, one near, ~6 us less a step; at 1,000 the near rows are few and cheaper).
+JUDGE_ALL_UP_TO = 32
 
 
 class StepResult(NamedTuple):
@@ -122,6 +125,7 @@ class AirborneEngine:
         self.collision_events = 0
         self._sensor_range_m = sensor_range_m
         self._recent_births: list[tuple[float, int]] = []  # (step time, new tracks): the burst window
+        self._judge_all_up_to = JUDGE_ALL_UP_TO
 
     @property
     def phase(self) -> Phase:
@@ -234,22 +238,31 @@ class AirborneEngine:
                 return  # quiet sky (diverting too): every track trusted and outside the caution radius
             # Only a track within the caution envelope's reach can be inside an envelope: the levels are
             # judged for those (the rest are NONE), some 20 array operations over a few rows instead of
-            # every row (1,000 tracks far off and the first threat: the step that decides the most).
-            near = (horiz <= env.caution_reach_m).nonzero()[0]  # flatnonzero's result, without its wrappers
-            rel_n, horiz_n = rel3[:, near], horiz[near]
+            # every row (1,000 tracks far off and the first threat: the step that decides the most). A
+            # small table is judged whole: picking its near rows costs more than judging the far ones.
+            if T.size <= self._judge_all_up_to:
+                near, rel_n, horiz_n, vel_n = None, rel3, horiz, T.vel3
+            else:
+                near = (horiz <= env.caution_reach_m).nonzero()[0]  # flatnonzero's result, without its wrappers
+                rel_n, horiz_n, vel_n = rel3[:, near], horiz[near], T.vel3[:, near]
             rng = np.hypot(horiz_n, rel_n[2])
             # Range rate times range (no division: a track exactly here is simply "not diverging").
-            rate_x_rng = _ONES3 @ (rel_n * (T.vel3[:, near] - own_col[:, 1:]))
+            rate_x_rng = _ONES3 @ (rel_n * (vel_n - own_col[:, 1:]))
             level = env.levels(horiz_n, rel_n[2], self._ahead(env, own, rel_n))
             # A track inside caution but diverging is no threat (clear of conflict, SPEC 3.6).
             threat_n = level - ((level == CAUTION) & (rate_x_rng > self._params.closing_tolerance_m_s * rng))
             if T.suspect_until > -math.inf:  # a suspect has alerted; it drives nothing until confirmed
-                threat_n = np.where(T.confirm_at[near] > -np.inf, NONE, threat_n)
-            threat = np.zeros(T.size, np.int64)
-            threat[near] = threat_n
-            urgency = threat_n * 1e9 - rng  # of the near rows: the most urgent is one of them
-            k = int(urgency.argmax()) if near.size else -1
-            top, top_level = (int(near[k]), int(threat_n[k])) if near.size else (-1, NONE)
+                confirming = T.confirm_at if near is None else T.confirm_at[near]
+                threat_n = np.where(confirming > -np.inf, NONE, threat_n)
+            urgency = threat_n * 1e9 - rng  # of the rows judged: the most urgent is one of them
+            if near is None:
+                threat, k = threat_n, int(urgency.argmax())
+                top, top_level = k, int(threat_n[k])
+            else:
+                threat = np.zeros(T.size, np.int64)
+                threat[near] = threat_n
+                k = int(urgency.argmax()) if near.size else -1
+                top, top_level = (int(near[k]), int(threat_n[k])) if near.size else (-1, NONE)
             pos, rel = pos3.T, rel3.T  # (n, 3) views for the branches below
             # Kept as this step's arrays; turned into a dict only if someone asks (the daemon, at 1 Hz).
             self._threat_src = (T.track_id, threat, horiz, rel3[2]) if top_level >= CAUTION else None
@@ -276,9 +289,10 @@ class AirborneEngine:
             if trusted is None:  # the steady state: the most urgent track is a trusted one
                 self._tactical(now_s, own, top, pos, env, out)
                 return
-            trusted_threat = (threat_n >= CAUTION) & trusted[near]
+            trusted_threat = (threat_n >= CAUTION) & (trusted if near is None else trusted[near])
             if trusted_threat.any():
-                i = int(near[np.argmax(np.where(trusted_threat, urgency, -np.inf))])
+                i = int(np.argmax(np.where(trusted_threat, urgency, -np.inf)))
+                i = i if near is None else int(near[i])
                 self._tactical(now_s, own, i, pos, env, out)
                 return
         pending = self._pending_detect(threat, trusted, rel, own_vel, env)
