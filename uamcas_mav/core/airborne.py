@@ -40,7 +40,7 @@ from uamcas_mav.islands.configurations import CAUTION, COLLISION, NONE, WARNING,
 Health = Literal["ok", "degraded"]
 _ONES3 = np.ones(3)
 # Up to this many tracks every row is judged, not only those within the caution envelope's reach
-# (bench_engine.py: 10 tracks, one near, ~6 us less a step; at 1,000 the near rows are few and cheaper).
+# (bench_engine.py: 10 tracks, one near, ~10 us less a step; at 1,000 the near rows are few and cheaper).
 JUDGE_ALL_UP_TO = 32
 
 
