@@ -53,6 +53,11 @@ def test_the_station_speaks_mavlink2_to_an_autopilot_heard_in_mavlink1() -> None
             with contextlib.suppress(TimeoutError):
                 heard.append(autopilot.recv(300))
         output = proc.communicate(timeout=10)[0]
+        while True:  # what it sent just before it ended is still queued here
+            try:
+                heard.append(autopilot.recv(300))
+            except TimeoutError:
+                break
     finally:
         if proc.poll() is None:
             proc.kill()
