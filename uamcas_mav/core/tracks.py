@@ -167,6 +167,8 @@ class TrackTable:
     def _count_drops(self, f: NDArray[np.float64], ok: NDArray[np.bool_], known_class: NDArray[np.bool_]) -> None:
         finite = np.isfinite(f[:7]).all(axis=0)
         speed, vz = f[4], f[6]
+        with np.errstate(over="ignore", invalid="ignore"):  # a garbage speed overflows: counted, not warned
+            too_fast = np.hypot(speed, vz) > self._vmax_of(f)
         reasons = (
             ("nonfinite", ~finite),
             ("negative_speed", speed < 0),
@@ -176,7 +178,7 @@ class TrackTable:
                 | (np.abs(f[[1, 2, 3, 5]]) > _BIG).any(axis=0),
             ),
             ("unknown_class", ~known_class),
-            ("class_speed", np.hypot(speed, vz) > self._vmax_of(f)),
+            ("class_speed", too_fast),
             ("future", f[0] > self._hi[0, 0]),
             ("stale", f[0] < self._lo[0, 0]),
         )
