@@ -65,10 +65,13 @@ def test_a_busy_link_polls_for_its_window_after_a_datagram_then_sleeps_again(win
     # Polled through the window: the loop was never asked to sleep before it had passed. Counted by the
     # clock, not by the polls, which a loaded machine (CI's parallel workers) may deschedule for most of it.
     assert asleep and calls[asleep[0]][0] >= handled + window_s
-    assert sum(t == 0 for _, t in calls[: asleep[0]]) >= 2
+    during = sum(t == 0 for at, t in calls[: asleep[0]] if at < handled + window_s)
+    assert during >= 2
     after = [timeout for at, timeout in calls if at >= handled + window_s]
     asleep = [i for i, t in enumerate(after) if t is None or t > 0.05]
-    assert asleep and asleep[0] <= 20  # a few polls late at most (the window starts when the poller runs)
+    # A few polls late at most (the window starts when the poller runs, a little after the burst's
+    # callback): far fewer than in the window itself, as a longer window would poll (CI once saw 47).
+    assert asleep and asleep[0] <= max(20, during // 2), (asleep[0], during)
     assert sum(t == 0 for t in after[asleep[0] :]) <= 5  # and not polling any more
 
 
