@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.mavlink.peer import autopilot_rule
 from uamcas_mav.mavlink.route_mission import item_message, route_mission, stack_mission
 from uamcas_mav.mavlink.udp import UdpLink
 
@@ -36,7 +37,7 @@ class EchoCompanion:
         self.codec = Codec(system, component)
         self._on_step = on_step
         self._on_message = on_message
-        self.link = UdpLink(parse_endpoint(url), self.codec, self._handle, "companion")
+        self.link = UdpLink(parse_endpoint(url), self.codec, self._handle, "companion", peer_rule=autopilot_rule())
         self.steps = 0
         self._outbox: list[Any] = []
         self.last_sim_time_s = 0.0

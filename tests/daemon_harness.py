@@ -68,6 +68,7 @@ class UdpProxy:
         self._codec = Codec(255, 0)
         self._stop = threading.Event()
         self._lock = threading.Lock()
+        self._renewed: socket.socket | None = None
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
@@ -82,11 +83,28 @@ class UdpProxy:
         seed = faults.seed if faults else 0
         self._rng = {way: random.Random(f"{seed}:{way}") for way in ("to", "from")}
 
+    def new_port(self) -> int:
+        """From now on, forward to the daemon from another port (an autopilot rebooted, or a NAT's new
+        mapping): the daemon sees a new address. The old socket is closed; returns the new port."""
+        side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        side.bind(("127.0.0.1", 0))
+        with self._lock:
+            self._renewed = side
+        wait_for(lambda: self.daemon_side is side, 5, "the proxy's new port")
+        return side.getsockname()[1]
+
     def _run(self) -> None:
         sel = selectors.DefaultSelector()
         sel.register(self.sitl_side, selectors.EVENT_READ)
         sel.register(self.daemon_side, selectors.EVENT_READ)
         while not self._stop.is_set():
+            with self._lock:
+                renewed, self._renewed = self._renewed, None
+            if renewed is not None:
+                sel.unregister(self.daemon_side)
+                self.daemon_side.close()
+                self.daemon_side = renewed
+                sel.register(renewed, selectors.EVENT_READ)
             for key, _ in sel.select(0.1):
                 data, addr = key.fileobj.recvfrom(65536)  # type: ignore[union-attr]
                 with self._lock:

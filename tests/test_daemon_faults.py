@@ -49,14 +49,17 @@ def executed(log_dir) -> list[str]:
     return [e["action"] for e in events(log_dir) if e.get("status") == "executed" and e["phase"] != "ground"]
 
 
-def fly(tmp_path, *, sitl_extra=PAST_RESUME, daemon_extra=("--depart-at", "0"), during=None):
-    """One free-running flight; ``during(proxy, sitl, logs)`` runs while it flies."""
+def fly(tmp_path, *, sitl_extra=PAST_RESUME, daemon_extra=("--depart-at", "0"), during=None, before=None):
+    """One free-running flight; ``before(proxy)`` runs before the SITL starts, ``during(proxy, sitl, logs)``
+    while it flies."""
     dport = free_udp_port()
     proxy = UdpProxy(dport)
     logs = tmp_path / "daemon"
     try:
         with process(daemon_args(dport, CONFIG, logs, *daemon_extra), tmp_path / "daemon.log") as daemon:
             wait_for(lambda: log_has(tmp_path / "daemon.log", "listening on"), 30, "the daemon's socket")
+            if before is not None:
+                before(proxy)
             with process(sitl_args(proxy.port, CONFIG, SPEEDUP, *sitl_extra), tmp_path / "sitl.log") as sitl:
                 if during is not None:
                     during(proxy, sitl, logs)
@@ -108,9 +111,9 @@ def test_link_cut_restored_and_tlog(tmp_path) -> None:
     assert "COLLISION {" in dump.stdout and "UAM-CAS" in dump.stdout
 
 
-def hostile(proxy: UdpProxy) -> dict[str, int]:
+def hostile(proxy: UdpProxy, flood: int = 10_000, seed: int = 7) -> dict[str, int]:
     """Random bytes, broken CRCs, truncated frames, off-globe positions, 10,000 tracks, a flapping id."""
-    rng = random.Random(7)
+    rng = random.Random(seed)
     sensor = Codec(1, 156)
     mav = sensor.mav
     sent = {"random": 0, "bad_crc": 0, "truncated": 0, "off_globe": 0, "flood": 0, "flap": 0}
@@ -139,7 +142,7 @@ def hostile(proxy: UdpProxy) -> dict[str, int]:
         proxy.inject(sensor.encode(mav.adsb_vehicle_encode(
             910_000 + i, 2_000_000_000, 0, 0, 0, 0, 0, 0, b"DRN", 14, 0, M.ADSB_FLAGS_VALID_COORDS, 0)))  # fmt: skip
         sent["off_globe"] += 1
-    for i in range(10_000):  # unique ids, far to the north-east of the route: live tracks, no threat
+    for i in range(flood):  # unique ids, far to the north-east of the route: live tracks, no threat
         proxy.inject(adsb(1_000_000 + i, 48.6 + (i % 100) * 0.001, 12.0 + (i // 100) * 0.001))
         sent["flood"] += 1
         if i % 500 == 499:
@@ -181,8 +184,19 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
         for _ in range(12):  # a spoofer changing its source port: a few alerts a minute, the rest counted
             impostor(proxy.daemon_addr[1], 1, position=False)
 
-    _, logs = fly(tmp_path, during=attack)
+    early: dict[str, int] = {}
+
+    def before(proxy):  # the same, from the address the autopilot will speak from, before it does
+        early.update(hostile(proxy, flood=1_000, seed=8))
+
+    _, logs = fly(tmp_path, during=attack, before=before)
     s = stats(logs)
+    # Before the autopilot: all refused (no ADS-B, no own state, nothing handled), counted by reason
+    refused = s["peer"]["master"]["refused"]
+    assert refused["not_mavlink"] == early["random"] + early["bad_crc"] + early["truncated"], refused
+    mavlink = early["off_globe"] + early["flood"] + early["flap"] + early["other_component"]
+    assert refused["not_autopilot"] >= mavlink and set(refused) == {"not_mavlink", "not_autopilot"}, refused
+    assert s["link"]["peer_refused"] == sum(refused.values()) and s["link"]["peer_earned"] == 1
     # Another address claiming the autopilot's ids: one alert, no takeover; a gimbal's position ignored.
     impostors = [e for e in events(logs) if e["action"] == "impostor"]
     assert len(impostors) == 3 and "another HEARTBEAT as the autopilot 1:1 from 127.0.0.1:" in impostors[0]["detail"]
@@ -196,6 +210,7 @@ def test_hostile_frames_counted_and_avoidance_still_flown(tmp_path) -> None:
     drops = s["track_inputs"]
     # Every datagram is accounted for: handled by the daemon, or counted as dropped by the kernel.
     assert s["link"]["rx_datagrams"] + s["link"]["kernel_drops"] >= sum(sent.values()), (s["link"], sent)
+    assert s["link"]["peer_refused"] + s["link"]["kernel_drops"] >= sum(early.values())
     assert s["link"]["kernel_drops"] == 0, s["link"]
     # The flood's tracks were live, then aged out — or, at 40x, arrived more than the 3 s track
     # age (75 ms of wall time) before the step that read them, and were dropped as stale: counted.

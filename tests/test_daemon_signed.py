@@ -102,13 +102,16 @@ def test_a_daemon_with_another_key_never_takes_the_autopilot(tmp_path) -> None:
     with process(daemon_args(dport, CONFIG, logs, "--depart-at", "0", "--signing-key", str(wrong)), log):
         wait_for(lambda: log_has(log, "listening on"), 30, "the daemon's socket")
         with process(sitl_args(dport, CONFIG, 20.0, "--signing-key", str(key)), tmp_path / "sitl.log"):
-            wait_for(lambda: log_has(log, "failed the signature check: is the key the vehicle's?"), 20,
+            wait_for(lambda: log_has(log, "is the key the vehicle's?"), 20,
                      "the daemon saying why it has no autopilot")
     text = log.read_text()
+    assert "datagrams failing the signature" in text and "no autopilot yet" in text, text[-2000:]
     assert "autopilot: " not in text and "DepartOnRoute" not in text, text[-2000:]
-    counts = _signing(logs)["master"]
-    # the SITL's heartbeats (a stock link streams nothing unasked), none taken
-    assert counts["bad_signature"] >= 5 and counts.get("signed", 0) == 0, counts
+    # the SITL's heartbeats (a stock link streams nothing unasked), none taken: refused before the peer, the
+    # link's verifier never moved by them
+    refused = json.loads((logs / "stats.json").read_text())["peer"]["master"]
+    assert refused["peer"] is None and refused["refused"]["bad_signature"] >= 5, refused
+    assert _signing(logs)["master"].get("signed", 0) == 0
 
 
 def _signing(logs):

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 import subprocess
 import sys
+import time
 
 from tests.daemon_harness import free_udp_port, process
 from tests.mqtt_broker import broker, free_tcp_port
@@ -51,3 +53,30 @@ def test_doctor_says_what_is_wrong_and_exits_1(tmp_path) -> None:
     closed = f"mqtt://127.0.0.1:{free_tcp_port()}"
     r = doctor("--mqtt", closed)
     assert r.returncode == 1 and f"PROBLEM: broker {closed}: " in r.stdout and "NOT reachable" in r.stdout
+
+
+def test_doctor_names_a_stranger_that_spoke_before_the_autopilot(tmp_path) -> None:
+    """What the daemon would refuse on its port before its autopilot earned the peer: a SECURITY problem."""
+    port = free_udp_port()
+    args = ["doctor", "--master", f"udpin:127.0.0.1:{port}", "--listen", "10", "--json", "--no-request"]
+    proc = subprocess.Popen([sys.executable, "-m", "uamcas_mav", *args], stdout=subprocess.PIPE, text=True)
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+            stranger.bind(("127.0.0.1", 0))
+            for _ in range(30):  # while the doctor starts and binds the port: some arrive, some are refused
+                stranger.sendto(b"hello", ("127.0.0.1", port))
+                time.sleep(0.1)
+            where = f"127.0.0.1:{stranger.getsockname()[1]}"
+        sitl = ["sitl", "--config", "multicopter", "--speedup", "10", "--cas", f"udpout:127.0.0.1:{port}",
+                "--no-link", "gcs", "--no-link", "api", "--duration", "3000"]  # fmt: skip
+        with process(sitl, tmp_path / "sitl.log"):
+            out, _ = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    report = json.loads(out)
+    assert report["link"]["autopilot"] == "ArduCopter", report  # found all the same
+    (security,) = [p for p in report["problems"] if p.startswith("SECURITY")]
+    assert re.fullmatch(rf"SECURITY: before the autopilot, 1 address sent \d+ datagrams? not MAVLink \({where}\): "
+                        "the daemon refuses them, but they are on its port", security), security  # fmt: skip
+    assert proc.returncode == 1

@@ -3,7 +3,8 @@ every message id the daemon or the SITL parses (bit flips, length changes, rando
 values, wrong target ids, signed frames with bad signatures).
 
 In process: every frame a codec is given comes out as a message or moves a counter, signed or not.
-Over real UDP: 50,000 frames into the daemon's autopilot link (from the address it pinned, through
+Over real UDP: 5,000 frames from a stranger into the daemon's autopilot link before the autopilot
+speaks (refused and counted: no peer earned by them), then 50,000 (from the address it pinned, through
 the proxy) and 50,000 into the SITL's ground-station link while the vehicle waits for its departure,
 the genuine traffic flowing beside them: no crash, no handler error, every datagram handled or
 counted as a kernel drop, the daemon's memory bounded; then the encounter is flown as ever. The
@@ -43,6 +44,7 @@ from uamcas_mav.tools.hostile import DAEMON_PARSES, KINDS, SITL_PARSES, Hostile
 FRAMES = int(os.environ.get("UAMCAS_FUZZ_FRAMES", "50000"))
 RATE = 10_000  # datagrams a second into each of the two: a busy link's, not a kernel-buffer test
 KEY = bytes(range(32))
+BEFORE = 5_000  # frames from a stranger before the autopilot speaks
 #: sim s: the departure comes after the fuzz (FRAMES / RATE s of wall time), with room for a loaded machine
 DEPART_S = max(300.0, 3.0 * FRAMES / RATE * SPEEDUP)
 
@@ -102,6 +104,9 @@ def test_hostile_frames_into_the_daemon_and_the_sitl_then_the_encounter_is_flown
     proxy = UdpProxy(dport)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs.bind(("127.0.0.1", 0))
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.bind(("127.0.0.1", 0))
+    stranger_port, proxy_port = stranger.getsockname()[1], proxy.daemon_side.getsockname()[1]
     logs = tmp_path / "daemon"
     late = tmp_path / "05_departing_late.toml"  # the intruder placed for the flight's real departure
     late.write_text(SCENARIO_5.read_text().replace("departure_s = 0.0", f"departure_s = {DEPART_S}"))
@@ -111,6 +116,9 @@ def test_hostile_frames_into_the_daemon_and_the_sitl_then_the_encounter_is_flown
     try:
         with process(daemon_args(dport, CONFIG, logs, "--depart-at", str(DEPART_S)), tmp_path / "daemon.log") as d:
             wait_for(lambda: log_has(tmp_path / "daemon.log", "listening on"), 30, "the daemon's socket")
+            # before the autopilot, from another address: refused, counted, and no peer earned by them
+            (early,) = paced([(lambda f: stranger.sendto(f, proxy.daemon_addr),
+                               Hostile(DAEMON_PARSES, seed=10, well_formed_from=(1, 50)).frames(BEFORE))])  # fmt: skip
             with process(sitl, tmp_path / "sitl.log") as s:
                 wait_for(lambda: log_has(tmp_path / "daemon.log", "autopilot: "), 30, "the autopilot")
                 _, sitl_addr = gcs.recvfrom(65536)  # the SITL's GCS link: where to send
@@ -130,11 +138,18 @@ def test_hostile_frames_into_the_daemon_and_the_sitl_then_the_encounter_is_flown
     finally:
         proxy.close()
         gcs.close()
+        stranger.close()
     st = stats(logs)
     link = st["link"]
-    # every datagram that reached the daemon's socket: handled, or dropped by the kernel and counted
-    assert proxy.injected == to_daemon == FRAMES
-    assert link.get("rx_datagrams", 0) + link.get("kernel_drops", 0) == proxy.to_daemon, (link, proxy.to_daemon)
+    # every datagram that reached the daemon's socket: handled, refused before the autopilot earned the peer
+    # (the stranger's, and the SITL's own before its first HEARTBEAT), or dropped by the kernel; all counted
+    assert proxy.injected == to_daemon == FRAMES and early == BEFORE
+    handled = link.get("rx_datagrams", 0) + link.get("kernel_drops", 0) + link.get("peer_refused", 0)
+    assert handled == proxy.to_daemon + BEFORE, (link, proxy.to_daemon)
+    peer = st["peer"]["master"]
+    refused_early = sum(peer["by_address"][f"127.0.0.1:{stranger_port}"].values())
+    assert refused_early + link.get("kernel_drops", 0) >= BEFORE, peer
+    assert peer["peer"] == f"127.0.0.1:{proxy_port}" and peer["refused"]["not_mavlink"] > BEFORE // 4, peer
     assert link.get("handler_errors", 0) == 0, link
     # the well-formed ones came from another component: not one taken as the autopilot's
     assert st["daemon"]["command_ack_other_component"] > 100 and st["daemon"]["own_state_other_component"] > 100

@@ -52,6 +52,7 @@ from uamcas_mav.islands.configurations import WARNING
 from uamcas_mav.mavlink.codec import Codec, Row
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
+from uamcas_mav.mavlink.peer import SENSOR, autopilot_rule
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.mavlink.statustext import statustext_chunks
@@ -84,6 +85,7 @@ MISSION_START = "mission start"  # starting the cleared route: confirmed like a 
 ARMING = "arming"  # before the mission start, confirmed first
 ARM_RETRY_S = 2.0
 NO_AUTOPILOT_SAY_S = 3.0  # free-running: no autopilot HEARTBEAT this long after start, and the daemon says so
+WAITING_SAY_S = 30.0  # and again this often while it waits, when what came instead has changed
 F = FlightPhase
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
@@ -204,7 +206,10 @@ class Daemon:
                 # ends a burst (lockstep: the sim's steps, never the wall's)
                 poll_s = (BUSY_WAIT_S if self.lockstep else FREE_BUSY_WAIT_S) if self.busy_wait else 0.0
                 burst_s = None if self.lockstep else MAX_BURST_S
-                master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s)
+                # the peer is earned by the lock-on's own test (and, locked, by the vehicle's system)
+                rule = autopilot_rule(lambda: self.autopilot_system)
+                master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s,
+                                   peer_rule=rule)  # fmt: skip
                 link = await stack.enter_async_context(master)
                 self.link = link
                 if self.tlog is not None:
@@ -218,7 +223,7 @@ class Daemon:
                     self.traffic_codec = codec = Codec(1, COMPONENT)
                     if self.signing is not None:
                         self.signing.apply(codec, TRAFFIC_LINK_ID, time.time())
-                    traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic")
+                    traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic", peer_rule=SENSOR)
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst
                     if isinstance(traffic, UdpLink):
@@ -278,6 +283,7 @@ class Daemon:
             "codec": dict(self.codec.errors),
             "signing": self._signing_counts(),
             "link": dict(link.stats) if link is not None else {},
+            "peer": self._peer_counts(),
             "traffic_link": dict(self.traffic_link.stats) if self.traffic_link is not None else {},
             "streams": self.streams.report(self._timer()),
             "stream_requests": dict(self.streams.stats),
@@ -296,6 +302,18 @@ class Daemon:
             "gc": self.gc.report(),
         }
 
+    def _peer_counts(self) -> dict[str, Any]:
+        """udpin links: who is the peer, and what was refused before it was earned, by reason and address."""
+        out = {}
+        for name, link in (("master", self.link), ("traffic", self.traffic_link)):
+            if isinstance(link, UdpLink) and link.endpoint.kind == "udpin":
+                g = link.gate
+                first = list(g.by_address.items())[:16]
+                out[name] = {"peer": None if link.peer is None else f"{link.peer[0]}:{link.peer[1]}",
+                             "refused": dict(g.counts), "addresses": g.addresses_seen,
+                             "by_address": {f"{a[0]}:{a[1]}": dict(c) for a, c in first}}  # fmt: skip
+        return out
+
     def _signing_counts(self) -> dict[str, Any]:
         """Frames taken and dropped by the signature check, per link (empty without a key)."""
         codecs = {"master": self.codec, "traffic": self.traffic_codec}
@@ -305,7 +323,7 @@ class Daemon:
         """Free-running, 1 Hz on the monotonic clock: own heartbeat, link watch, steps without input.
         (In lockstep all of this runs in ``step`` on sim time, so that a loaded machine cannot change a run.)"""
         started = time.monotonic()
-        said_waiting = False
+        said_waiting, said_at = "", -1.0
         status_write: asyncio.Future[None] | None = None
         while True:
             await asyncio.sleep(1.0)
@@ -321,12 +339,17 @@ class Daemon:
                                                                            self.status()))  # fmt: skip
                 else:
                     self.stats["status_file_busy"] += 1
+            self._strangers()
             if self.lockstep:
                 continue
-            if self.handler is None and not said_waiting and time.monotonic() - started >= NO_AUTOPILOT_SAY_S:
-                said_waiting = True  # what it waits for, once (the link watch reports later outages)
-                _log.warning("no autopilot HEARTBEAT on %s after %.0f s: waiting for one (%s)", self.master,
-                             NO_AUTOPILOT_SAY_S, self._why_no_autopilot())  # fmt: skip
+            waited = time.monotonic() - started
+            if self.handler is None and waited >= NO_AUTOPILOT_SAY_S and (waited >= said_at + WAITING_SAY_S or
+                                                                           said_at < 0):  # fmt: skip
+                why = self._why_no_autopilot()  # what it waits for, and what came instead (again if it changed)
+                if why != said_waiting:
+                    said_waiting, said_at = why, waited
+                    _log.warning("no autopilot HEARTBEAT on %s after %.0f s: waiting for one (%s)", self.master,
+                                 waited, why)  # fmt: skip
             self._heartbeat_out()
             if self.watch.poll(time.monotonic()):
                 self._link_lost()
@@ -335,6 +358,24 @@ class Daemon:
             if self.watch.up:
                 self._want_step()
                 self._burst()
+
+    def _strangers(self) -> None:
+        """Addresses that sent to a udpin link and did not earn its peer (``mavlink/peer.py``): a SECURITY
+        alert, once a minute a link at most, in the log, the events, on MQTT and (a peer to tell) STATUSTEXT."""
+        now = time.monotonic()
+        for link, name in ((self.link, "the autopilot link"), (self.traffic_link, "the traffic input")):
+            if not isinstance(link, UdpLink):
+                continue
+            text = link.gate.alert(link.peer, now)
+            if text is None:
+                continue
+            self.stats["stranger_alerts"] += 1
+            text = f"{name}: {text}: refused"
+            _log.warning("SECURITY %s", text)
+            self._event(self._now(), self.engine.phase.value, "stranger", None, text)
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
+            self._publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
+            self._flush_free()
 
     def _foreign(self, data: bytes, addr: tuple[str, int]) -> None:
         """A datagram from an address that is not the autopilot's: dropped by the link. A HEARTBEAT in it
@@ -379,6 +420,12 @@ class Daemon:
                 self._flush_free()
 
     def _why_no_autopilot(self) -> str:
+        if isinstance(self.link, UdpLink) and self.link.peer is None and self.link.gate.refused:
+            gate = self.link.gate  # what arrived, and from where
+            hints = [h for reason, h in (("bad_signature", "is the key the vehicle's?"),
+                                         ("unsigned", "--require-signing: is the vehicle signing?"))
+                     if gate.counts[reason]]  # fmt: skip
+            return gate.summary() + "".join(f"; {h}" for h in hints)
         v = self.codec.verifier
         if v is not None and v.counts["bad_signature"]:
             return f"{v.counts['bad_signature']} frames failed the signature check: is the key the vehicle's?"
@@ -588,6 +635,8 @@ class Daemon:
     def _link_lost(self) -> None:
         self.stats["link_lost"] += 1
         _log.warning("link lost: no autopilot heartbeat for %.0f s", self.watch.timeout_s)
+        if self.link is not None:
+            self.link.release_peer()  # udpin: earned again by the same test (a rebooted autopilot's new port)
         self._event(self._now(), self.engine.phase.value, "link lost", None, "no autopilot heartbeat for 3 s")
         self._publish("link", self._now(), {"event": "lost", "outage_s": None})
 

@@ -79,34 +79,36 @@ class Verifier:
         """Move our timestamp to the local clock's (never back)."""
         self.timestamp = max(self.timestamp, local_timestamp)
 
-    def accept(self, frame: bytes) -> bool:
-        """One whole frame (MAVLink 1 or 2): take it or not, counted either way by reason."""
+    def check(self, frame: bytes) -> str:
+        """One whole frame's verdict, nothing recorded: ``signed`` or ``unsigned`` (take it), else why not
+        (``unsigned_dropped``, ``bad_length``, ``bad_signature``, ``replay``, ``stale_stream``). A link
+        that has no peer yet judges strangers' frames by it (``mavlink/peer.py``) without letting them
+        move a stream's timestamp."""
         signed = frame[0] == mavlink.PROTOCOL_MARKER_V2 and len(frame) >= 12 and frame[2] & SIGNED_FLAG
         if not signed:
             msgid = frame[5] if frame[0] == mavlink.PROTOCOL_MARKER_V1 else _msgid(frame)
-            if self.require and msgid not in UNSIGNED_ALLOWED:
-                self.counts["unsigned_dropped"] += 1
-                return False
-            self.counts["unsigned"] += 1
-            return True
+            return "unsigned_dropped" if self.require and msgid not in UNSIGNED_ALLOWED else "unsigned"
         if len(frame) != 12 + frame[1] + SIGNATURE_LEN:
-            self.counts["bad_length"] += 1
-            return False
+            return "bad_length"
         if not hmac.compare_digest(signature(self.key, frame[:-6]), frame[-6:]):
-            self.counts["bad_signature"] += 1
-            return False
+            return "bad_signature"
         ts = int.from_bytes(frame[-12:-6], "little")
-        stream = (frame[5], frame[6], frame[-13])
-        last = self.streams.get(stream)
+        last = self.streams.get((frame[5], frame[6], frame[-13]))
         if last is not None and ts <= last:
-            self.counts["replay"] += 1
-            return False
+            return "replay"
         if last is None and ts + NEW_STREAM_WINDOW < self.timestamp:
-            self.counts["stale_stream"] += 1
-            return False
-        self.streams[stream] = ts  # only now: the frame is genuine
+            return "stale_stream"
+        return "signed"
+
+    def accept(self, frame: bytes) -> bool:
+        """One whole frame (MAVLink 1 or 2): take it or not, counted either way by reason."""
+        verdict = self.check(frame)
+        self.counts[verdict] += 1
+        if verdict != "signed":
+            return verdict == "unsigned"
+        ts = int.from_bytes(frame[-12:-6], "little")
+        self.streams[(frame[5], frame[6], frame[-13])] = ts  # only now: the frame is genuine
         self.timestamp = max(self.timestamp, ts)
-        self.counts["signed"] += 1
         return True
 
 

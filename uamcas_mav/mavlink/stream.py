@@ -112,6 +112,10 @@ class StreamLink:
         asyncio.get_running_loop().add_reader(fd, readable)
         await gone
 
+    def release_peer(self) -> bool:
+        """``UdpLink``'s interface: a byte stream's peer is the other end, nothing to release."""
+        return False
+
     def send_bytes(self, data: bytes) -> None:
         try:
             if self._writer is not None:

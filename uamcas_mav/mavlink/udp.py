@@ -1,8 +1,11 @@
 """An asyncio UDP MAVLink link with an explicit peer.
 
-``udpin`` binds and talks to the first address that sends to it (later senders are counted and
-ignored: pymavlink's udpin answers everyone who ever wrote to it); ``udpout`` sends to a fixed
-address from an ephemeral port and accepts replies only from there.
+``udpin`` binds and talks to the address that earns the peer: the first to send a frame its
+``PeerRule`` takes (``mavlink/peer.py``; the daemon's: an autopilot HEARTBEAT, verified with a key).
+Until then every datagram is judged, refused and counted by reason; after it, other senders are
+counted and ignored (pymavlink's udpin answers everyone who ever wrote to it). ``release_peer`` opens
+the contest again (the daemon's link lost: an autopilot that reboots comes back from a new port).
+``udpout`` sends to a fixed address from an ephemeral port and accepts replies only from there.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.mavlink.codec import NO_ROWS, Codec, MAVLinkMessage, Row
 from uamcas_mav.mavlink.endpoint import Endpoint, EndpointError
+from uamcas_mav.mavlink.peer import ANY_HEARTBEAT, PeerGate, PeerRule
 
 Handler = Callable[[MAVLinkMessage, "UdpLink"], None]
 RowHandler = Callable[[Row, Any], None]
@@ -86,7 +90,14 @@ class UdpLink:
     """
 
     def __init__(
-        self, endpoint: Endpoint, codec: Codec, handler: Handler, name: str, *, busy_wait_s: float = 0.0
+        self,
+        endpoint: Endpoint,
+        codec: Codec,
+        handler: Handler,
+        name: str,
+        *,
+        busy_wait_s: float = 0.0,
+        peer_rule: PeerRule = ANY_HEARTBEAT,
     ) -> None:
         if endpoint.kind not in ("udpin", "udpout"):
             raise EndpointError(f"{endpoint}: only UDP links are supported here")
@@ -96,6 +107,8 @@ class UdpLink:
         self._handler = handler
         self._sock: socket.socket | None = None
         self.peer: tuple[str, int] | None = (endpoint.host, endpoint.port) if endpoint.kind == "udpout" else None
+        #: udpin: judges what arrives while there is no peer (the codec's verifier read, never moved)
+        self.gate = PeerGate(peer_rule, lambda: codec.verifier)
         self.stats: Counter[str] = Counter()
         self.systems_seen: set[tuple[int, int]] = set()  # (system, component) heard on this link
         self.tap: Tap | None = None
@@ -277,9 +290,26 @@ class UdpLink:
     def send(self, msg: MAVLinkMessage) -> None:
         self.send_bytes(self.codec.encode(msg))
 
+    def release_peer(self) -> bool:
+        """udpin: no peer until an address earns it again (by the same rule); False on udpout (fixed)."""
+        if self.endpoint.kind != "udpin" or self.peer is None:
+            return False
+        _log.info("%s: peer %s released: the next to earn it by the rule (%s) is the peer", self.name,
+                  _address(self.peer), self.gate.rule.wants)  # fmt: skip
+        self.peer = None
+        self.stats["peer_released"] += 1
+        return True
+
     def _received(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self.peer is None:
-            self.peer = addr  # udpin: the first sender becomes the peer
+        if self.peer is None:  # udpin: the peer is earned (mavlink/peer.py), never taken by the first to speak
+            reason = self.gate.judge(data, addr, time.monotonic())
+            if reason is not None:
+                self.stats["peer_refused"] += 1
+                self.stats[f"peer_refused_{reason}"] += 1  # the gate has them by address (the alerts, the waiting line)
+                return
+            self.peer = addr
+            self.stats["peer_earned"] += 1
+            _log.info("%s: peer %s (earned: %s)", self.name, _address(addr), self.gate.rule.wants)
         elif addr != self.peer:
             self.stats["foreign_peer"] += 1
             if self.on_foreign is not None:
@@ -287,6 +317,10 @@ class UdpLink:
             return
         self.stats["rx_datagrams"] += 1
         deliver(self, self.codec.decode(data, self.row_ids), self._handler)
+
+
+def _address(addr: tuple[str, int]) -> str:
+    return f"{addr[0]}:{addr[1]}"
 
 
 def deliver(link: Any, msgs: list[Any], handler: Callable[[MAVLinkMessage, Any], None]) -> None:

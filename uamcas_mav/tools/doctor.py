@@ -14,6 +14,7 @@ import importlib.metadata
 import json
 import platform
 import shutil
+import socket
 import subprocess
 import time
 from collections import Counter
@@ -27,6 +28,8 @@ from uamcas_mav.daemon.stacks import handler_for
 from uamcas_mav.daemon.streams import OWN_STATE, WANTED
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import load_islands
+from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
+from uamcas_mav.mavlink.peer import PeerGate, autopilot_rule
 from uamcas_mav.mqtt.publisher import parse_mqtt_url, tls_context
 from uamcas_mav.tools import gcs
 
@@ -73,6 +76,17 @@ def versions() -> dict[str, str]:
 
 
 def probe_link(url: str, listen_s: float, request: bool, problems: list[str]) -> dict[str, Any]:
+    ep = parse_endpoint(url)
+    before = None
+    if ep.kind == "udpin":  # who would earn the daemon's peer, and who spoke before it (mavlink/peer.py)
+        peer, gate = earn_peer(ep, max(3.0, listen_s))
+        if peer is None:
+            problems.append(f"no autopilot: {url}: no autopilot HEARTBEAT within {max(3.0, listen_s):.0f} s "
+                            f"({gate.summary()})")  # fmt: skip
+            return {"url": url, "autopilot": None, "before_autopilot": dict(gate.counts)}
+        before = gate.before(peer)
+        if before is not None:
+            problems.append(f"SECURITY: {before}: the daemon refuses them, but they are on its port")
     try:
         conn = gcs.connect(url, timeout_s=max(3.0, listen_s))
     except UamcasError as exc:
@@ -85,6 +99,8 @@ def probe_link(url: str, listen_s: float, request: bool, problems: list[str]) ->
                                "component": conn.target_component, "mav_type": hb.type,
                                "mode": handler.mode_name(int(hb.custom_mode)),
                                "armed": bool(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)}  # fmt: skip
+        if before is not None:
+            out["before_autopilot"] = before
         first = measure(conn, listen_s)
         out["streams"] = first["rates"]
         missing = [w for w in WANTED if w.periodic and first["rates"].get(w.name, 0.0) < 0.5 * w.rate_hz]
@@ -119,6 +135,25 @@ def probe_link(url: str, listen_s: float, request: bool, problems: list[str]) ->
         return out
     finally:
         conn.close()
+
+
+def earn_peer(ep: Endpoint, timeout_s: float) -> tuple[tuple[str, int] | None, PeerGate]:
+    """Listen on the daemon's port as the daemon does until an address earns its peer (an autopilot
+    HEARTBEAT; unsigned: the doctor has no key): that address, or None; and what the others sent."""
+    gate = PeerGate(autopilot_rule())
+    host = "127.0.0.1" if ep.host == "localhost" else ep.host
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind((host, ep.port))
+        end = time.monotonic() + timeout_s
+        while (left := end - time.monotonic()) > 0:
+            sock.settimeout(left)
+            try:
+                data, addr = sock.recvfrom(65536)
+            except TimeoutError:
+                break
+            if gate.judge(data, addr, time.monotonic()) is None:
+                return addr, gate
+    return None, gate
 
 
 def measure(conn: Any, listen_s: float) -> dict[str, Any]:

@@ -36,6 +36,7 @@ from uamcas_mav.mavlink import signing as signing_options
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.mavlink.link import Link, open_link
+from uamcas_mav.mavlink.peer import autopilot_rule
 from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.scenario import load_scenario
 
@@ -84,7 +85,8 @@ class Emitter:
 
     async def run(self) -> None:
         async with AsyncExitStack() as stack:
-            self._own_link = await stack.enter_async_context(open_link(self.ownship, self.codec, self._on_own, "own"))
+            own = open_link(self.ownship, self.codec, self._on_own, "own", peer_rule=autopilot_rule())
+            self._own_link = await stack.enter_async_context(own)
             for ep in self.to:
                 if ep == self.ownship:
                     self._to_links.append(self._own_link)
