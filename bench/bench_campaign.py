@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 from bench.common import machine  # noqa: E402
 from uamcas_mav.islands import load_islands  # noqa: E402
+from uamcas_mav.runner.inprocess import fly  # noqa: E402
 from uamcas_mav.scenario import Encounter, IntruderEntry, load_scenario  # noqa: E402
-from uamcas_mav.tools.fasttime import fly  # noqa: E402
 
 SCENARIO = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"
 PARTS = {  # where a flight's time goes: function name -> part
@@ -85,7 +85,7 @@ def profile(islands, scenario, config: str) -> dict[str, float]:
 
 def startup_s() -> float:
     t = time.perf_counter()
-    code = "import uamcas_mav.tools.fasttime, uamcas_mav.islands as i; i.load_islands()"
+    code = "import uamcas_mav.runner.inprocess, uamcas_mav.islands as i; i.load_islands()"
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
     return time.perf_counter() - t
 

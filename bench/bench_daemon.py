@@ -60,7 +60,7 @@ sys.path.insert(0, str(ROOT))
 from bench.common import Deadline, machine  # noqa: E402
 from uamcas_mav.islands import load_islands  # noqa: E402
 from uamcas_mav.mavlink.codec import Codec  # noqa: E402
-from uamcas_mav.tools.processes import free_udp_port, kernel_drops, rss_mb, start_uamcas, stop  # noqa: E402
+from uamcas_mav.runner.processes import free_udp_port, kernel_drops, rss_mb, start_uamcas, stop  # noqa: E402
 
 M = mavlink
 DATA = ROOT / "uamcas_mav/data"

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.common import machine
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.signing import timestamp_of
-from uamcas_mav.tools.hostile import DAEMON_PARSES, SITL_PARSES, Hostile
+from uamcas_mav.peers.hostile import DAEMON_PARSES, SITL_PARSES, Hostile
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST = "tests/test_fuzz.py::test_hostile_frames_into_the_daemon_and_the_sitl_then_the_encounter_is_flown"

@@ -30,8 +30,8 @@ from sim_vehicles.lockstep import MissionStarter  # noqa: E402
 from sim_vehicles.placement import build_ownship  # noqa: E402
 from sim_vehicles.sitl import Sitl  # noqa: E402
 from uamcas_mav.islands import load_islands  # noqa: E402
+from uamcas_mav.runner.processes import free_udp_port  # noqa: E402
 from uamcas_mav.scenario import load_scenario  # noqa: E402
-from uamcas_mav.tools.processes import free_udp_port  # noqa: E402
 
 M = mavlink
 

@@ -16,7 +16,7 @@ from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
 from uamcas_mav.mavlink import signing
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.health import write_status
+from uamcas_mav.status_file import write_status
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios/reference/route1.toml"
 

@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.signing import frames
 from uamcas_mav.mavlink.statustext import reassemble
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.runner.processes import free_udp_port, start_uamcas, stop
 
 __all__ = ["free_udp_port"]
 

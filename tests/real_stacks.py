@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from uamcas_mav.tools.stacks import Stack, StackNotFound, stack_dir
+from uamcas_mav.runner.stacks import Stack, StackNotFound, stack_dir
 
 #: ArduPilot's and PX4's own clocks, N x real time (there is no lockstep with outside programs)
 SPEEDUP = {"ardupilot": 20.0, "quadplane": 20.0, "px4": 5.0}  # PX4: see docs/stacks.md

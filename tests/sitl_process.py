@@ -6,7 +6,7 @@ import contextlib
 import subprocess
 from collections.abc import Iterator
 
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.runner.processes import free_udp_port, start_uamcas, stop
 
 __all__ = ["free_udp_port", "sitl_process"]
 

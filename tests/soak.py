@@ -41,7 +41,7 @@ from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.batch import datagrams
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mqtt.subscriber import Dedupe
-from uamcas_mav.tools.processes import free_udp_port, kernel_drops, rss_mb, start_uamcas, stop
+from uamcas_mav.runner.processes import free_udp_port, kernel_drops, rss_mb, start_uamcas, stop
 
 M = mavlink
 VEHICLE = "soak"

@@ -18,7 +18,7 @@ import pytest
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mavlink.udp import BUSY_WAIT_S, FREE_BUSY_WAIT_S, UdpLink
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.runner.processes import free_udp_port, start_uamcas, stop
 
 
 class RecordingSelector(selectors.DefaultSelector):

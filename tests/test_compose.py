@@ -21,8 +21,8 @@ from tests.daemon_harness import free_udp_port, wait_for
 from tests.mqtt_broker import MOSQUITTO, free_tcp_port
 from tests.real_stacks import require_stack
 from uamcas_mav.islands import load_islands
-from uamcas_mav.tools.processes import stop
-from uamcas_mav.tools.stacks import stack_dir, vehicle_params
+from uamcas_mav.runner.processes import stop
+from uamcas_mav.runner.stacks import stack_dir, vehicle_params
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = shutil.which("docker-compose")

@@ -1,4 +1,4 @@
-"""A lockstep pair on one processor (``uamcas_mav.tools.cpu``), or on two when it busy-waits: pinned for
+"""A lockstep pair on one processor (``uamcas_mav.runner.cpu``), or on two when it busy-waits: pinned for
 the block, every thread of the other process too, and put back; campaign workers each on their own."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 
-from uamcas_mav.tools.cpu import current_cpu, one_cpu, pin_worker, two_cpus
+from uamcas_mav.runner.cpu import current_cpu, one_cpu, pin_worker, two_cpus
 
 CHILD = "import threading, time; threading.Thread(target=time.sleep, args=(30,), daemon=True).start(); time.sleep(30)"
 

@@ -36,8 +36,8 @@ from tests.mqtt_broker import Subscriber, broker
 from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.signing import Signing
+from uamcas_mav.runner.run import metrics
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.run import metrics
 
 SPEEDUP = 20.0
 CONFIG = "vectored_thrust"  # scenario 5: TurnTo right at about 372 s sim, ResumeRoute at 431 s

@@ -11,7 +11,7 @@ from pymavlink import mavutil
 from tests.daemon_harness import UdpProxy, daemon_args, events, log_has, process, sitl_args, stats, wait_for
 from tests.sitl_process import free_udp_port
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
-from uamcas_mav.tools import gcs
+from uamcas_mav.peers import gcs
 
 M = mavutil.mavlink
 CONFIG = "multicopter"

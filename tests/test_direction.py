@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from uamcas_mav.core.direction import Direction, _wrap_pi, classify, intruder_has_right_of_way
 from uamcas_mav.geo.frame import course_of, wrap_pi
 from uamcas_mav.islands.manoeuvres import DirectionParams
+from uamcas_mav.runner.inprocess import fly
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.fasttime import fly
 
 ROOT = Path(__file__).resolve().parent.parent
 

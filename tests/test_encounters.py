@@ -18,7 +18,7 @@ import pytest
 from tests.daemon_harness import daemon_args, free_udp_port, process
 from tests.real_stacks import SPEEDUP, require_stack
 from tests.test_real_stacks import SCENARIO_5, SCENARIO_7, actions, assert_avoided
-from uamcas_mav.tools.run_stack import fly_on_stack
+from uamcas_mav.runner.stack import fly_on_stack
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted(p for p in (ROOT / "scenarios/encounters").glob("*.py") if not p.name.startswith("_"))

@@ -12,8 +12,8 @@ import pytest
 from sim_vehicles.placement import reference_track
 from tests.conftest import CONFIGS
 from uamcas_mav.cli import main
+from uamcas_mav.runner.inprocess import fly
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.fasttime import fly
 
 pytestmark = pytest.mark.batch
 

@@ -1,4 +1,4 @@
-"""Fuzzing with hostile frames (``uamcas_mav/tools/hostile.py``): mutations of well-formed frames of
+"""Fuzzing with hostile frames (``uamcas_mav/peers/hostile.py``): mutations of well-formed frames of
 every message id the daemon or the SITL parses (bit flips, length changes, random and extreme field
 values, wrong target ids, signed frames with bad signatures).
 
@@ -38,7 +38,7 @@ from tests.daemon_harness import (
 from tests.test_daemon_faults import CONFIG, SPEEDUP, executed
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.signing import timestamp_of
-from uamcas_mav.tools.hostile import DAEMON_PARSES, KINDS, SITL_PARSES, Hostile
+from uamcas_mav.peers.hostile import DAEMON_PARSES, KINDS, SITL_PARSES, Hostile
 
 #: 50,000 in CI; bench/bench_fuzz.py sets a million (and UAMCAS_FUZZ_REPORT, where the figures go)
 FRAMES = int(os.environ.get("UAMCAS_FUZZ_FRAMES", "50000"))

@@ -15,7 +15,7 @@ import pytest
 from pymavlink import mavutil
 
 from tests.daemon_harness import SCENARIO_5, daemon_args, free_udp_port, process
-from uamcas_mav.tools.processes import stop
+from uamcas_mav.runner.processes import stop
 
 MODULE = "uamcas_mav.integrations.mavproxy"
 #: MAVProxy is slow Python: in loaded full CI runs (20x twice, 12x once) the alerts of the avoidance were

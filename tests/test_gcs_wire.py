@@ -13,12 +13,12 @@ import sys
 from pymavlink.dialects.v10 import ardupilotmega as mavlink1
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from uamcas_mav.tools.processes import ROOT
+from uamcas_mav.runner.processes import ROOT
 
 # The station, in a process of its own without the switch: connect, then send SETUP_SIGNING (id 256).
 STATION = """
 import sys
-from uamcas_mav.tools import gcs
+from uamcas_mav.peers import gcs
 conn = gcs.connect(sys.argv[1], timeout_s=10.0)
 conn.mav.setup_signing_send(conn.target_system, conn.target_component, [7] * 32, 1)
 conn.close()

@@ -13,7 +13,7 @@ import pytest
 
 from uamcas_mav.daemon import hugepages
 from uamcas_mav.daemon.app import LISTENING
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.runner.processes import free_udp_port, start_uamcas, stop
 
 
 @pytest.fixture

@@ -21,8 +21,8 @@ from sim_vehicles.sensor import DetectionSensor
 from sim_vehicles.sitl import Sitl, SitlStats
 from sim_vehicles.snapshot import Snapshot
 from uamcas_mav.mavlink.endpoint import parse_endpoint
+from uamcas_mav.runner.run import fly
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.run import fly
 
 AIRBORNE = Path(__file__).resolve().parent.parent / "scenarios/airborne"
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tests.real_stacks import SPEEDUP, require_stack, subsequence
-from uamcas_mav.tools.run_stack import fly_on_stack
+from uamcas_mav.runner.stack import fly_on_stack
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_5 = ROOT / "scenarios/airborne/05_drone_headon_predictable.toml"

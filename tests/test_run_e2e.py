@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import CONFIGS
-from uamcas_mav.tools.decide import render
-from uamcas_mav.tools.run import fly
+from uamcas_mav.runner.decide import render
+from uamcas_mav.runner.run import fly
 
 pytestmark = pytest.mark.batch
 

@@ -22,8 +22,8 @@ from tests.real_stacks import require_stack
 from tests.sitl_process import free_udp_port, sitl_process
 from uamcas_mav.mavlink.route_mission import item_message, route_mission, stack_mission
 from uamcas_mav.mavlink.signing import timestamp_of
-from uamcas_mav.tools.gcs import setup_signing
-from uamcas_mav.tools.stacks import start_stack
+from uamcas_mav.peers.gcs import setup_signing
+from uamcas_mav.runner.stacks import start_stack
 
 M = mavutil.mavlink
 STREAMED = {"GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "ADSB_VEHICLE", "VFR_HUD", "MISSION_CURRENT"}

@@ -11,7 +11,7 @@ import time
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.endpoint import parse_endpoint
 from uamcas_mav.mavlink.udp import MAX_BURST_S, UdpLink
-from uamcas_mav.tools.processes import free_udp_port
+from uamcas_mav.runner.processes import free_udp_port
 
 
 def _bursts(burst_s: float | None, datagrams: int = 100, handling_s: float = 0.002) -> tuple[list[int], int]:

@@ -14,16 +14,16 @@ from uamcas_mav.errors import UamcasError
 
 #: sub-command: the module whose ``add_parser`` defines it, in the order ``uamcas --help`` lists them
 COMMANDS = {
-    "decide": "uamcas_mav.tools.decide",
+    "decide": "uamcas_mav.runner.decide",
     "sitl": "sim_vehicles.cli",
     "daemon": "uamcas_mav.daemon.cli",
-    "emit": "uamcas_mav.tools.emit",
-    "run": "uamcas_mav.tools.run",
-    "demo": "uamcas_mav.tools.demo",
-    "campaign": "uamcas_mav.tools.campaign",
-    "doctor": "uamcas_mav.tools.doctor",
-    "plot": "uamcas_mav.tools.plot",
-    "health": "uamcas_mav.tools.health",
+    "emit": "uamcas_mav.peers.emit",
+    "run": "uamcas_mav.runner.run",
+    "demo": "uamcas_mav.runner.demo",
+    "campaign": "uamcas_mav.campaign.cli",
+    "doctor": "uamcas_mav.ops.doctor",
+    "plot": "uamcas_mav.ops.plot",
+    "health": "uamcas_mav.ops.health",
 }
 
 

@@ -23,8 +23,8 @@ from tqdm import tqdm
 from sim_vehicles.placement import References
 from uamcas_mav.campaign.plan import SCENARIO_ROOT, Flight
 from uamcas_mav.islands import DATA_DIR, Islands, load_islands
+from uamcas_mav.runner.cpu import pin_worker
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.cpu import pin_worker
 
 Mode = Literal["inprocess", "mavlink"]
 
@@ -58,7 +58,7 @@ def fly(flight: Flight, mode: Mode = "inprocess") -> dict[str, Any]:
     islands = _islands(flight.hover_timeout_s, flight.envelope)
     scenario = load_scenario(flight.scenario, islands)
     if mode == "inprocess":
-        from uamcas_mav.tools.fasttime import fly as fly_fast
+        from uamcas_mav.runner.inprocess import fly as fly_fast
 
         result = fly_fast(
             islands,
@@ -69,7 +69,7 @@ def fly(flight: Flight, mode: Mode = "inprocess") -> dict[str, Any]:
             references=_REFERENCES.setdefault((flight.hover_timeout_s, flight.envelope), {}),
         ).to_json()
     else:
-        from uamcas_mav.tools.run import fly as fly_mavlink
+        from uamcas_mav.runner.run import fly as fly_mavlink
 
         with tempfile.TemporaryDirectory(prefix="uamcas-campaign-") as tmp:
             data = None
@@ -132,7 +132,7 @@ def _each(flights: list[Flight], mode: Mode, jobs: int, tick: Callable[[int], An
             yield fly(f, mode)
             tick(1)
         return
-    # mavlink mode: each worker's lockstep pair on a processor of its own (tools/cpu.py)
+    # mavlink mode: each worker's lockstep pair on a processor of its own (runner/cpu.py)
     pin = {"initializer": pin_worker, "initargs": (multiprocessing.Value("i", 0),)} if mode == "mavlink" else {}
     with ProcessPoolExecutor(max_workers=jobs, **pin) as pool:
         for r in pool.map(_fly_star, [(f, mode) for f in flights], chunksize=1):

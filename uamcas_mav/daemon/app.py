@@ -58,7 +58,7 @@ from uamcas_mav.mavlink.signing import Signing, timestamp_of
 from uamcas_mav.mavlink.statustext import statustext_chunks
 from uamcas_mav.mavlink.udp import BUSY_WAIT_S, FREE_BUSY_WAIT_S, MAX_BURST_S, UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
-from uamcas_mav.tools.health import write_status
+from uamcas_mav.status_file import write_status
 
 M = mavlink
 COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE

@@ -15,8 +15,8 @@ from typing import Any
 
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.runner.inprocess import FlightResult, fly
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.fasttime import FlightResult, fly
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

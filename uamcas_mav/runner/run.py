@@ -35,11 +35,11 @@ from uamcas_mav.islands import Islands, load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES, Envelope
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.mavlink.udp import BUSY_WAIT_S
+from uamcas_mav.runner.cpu import allowed_cpus, one_cpu, two_cpus
+from uamcas_mav.runner.inprocess import energy_kwh
+from uamcas_mav.runner.processes import free_udp_port, start_uamcas, stop
+from uamcas_mav.runner.stacks import STACKS
 from uamcas_mav.scenario import Scenario, load_scenario
-from uamcas_mav.tools.cpu import allowed_cpus, one_cpu, two_cpus
-from uamcas_mav.tools.fasttime import energy_kwh
-from uamcas_mav.tools.processes import free_udp_port, start_uamcas, stop
-from uamcas_mav.tools.stacks import STACKS
 
 SITL_DT_S = 0.05
 _log = logging.getLogger("sitl")  # the run's own lines, in sitl.log beside the SITL's
@@ -132,7 +132,7 @@ def fly(
 ) -> dict[str, Any]:
     """Fly and measure. ``speedup`` 0: as fast as the lockstep allows; N: no faster than N x real time
     (to watch the flight on a GCS at ``gcs``, e.g. ``udpout:127.0.0.1:14550``). ``busy_wait``: the pair
-    on two processors, polling (``tools/cpu.py``); with one processor allowed, as without it.
+    on two processors, polling (``runner/cpu.py``); with one processor allowed, as without it.
     ``speculation`` (``sim_vehicles.sitl``): None, on with ``busy_wait`` (the SITL steps ahead while the
     daemon works on its processor), else off."""
     scenario = load_scenario(scenario_path, islands)
@@ -390,12 +390,12 @@ def main(args: argparse.Namespace) -> int:
         raise UamcasError("--busy-wait is for the built-in SITL's lockstep with the daemon (--mode mavlink, "
                           "no --stack, no --no-cas)")  # fmt: skip
     if args.mode == "inprocess":
-        from uamcas_mav.tools.fasttime import fly as fly_fast
+        from uamcas_mav.runner.inprocess import fly as fly_fast
 
         scenario = load_scenario(args.scenario, islands)
         result = fly_fast(islands, scenario, args.config, cas=not args.no_cas, seed=args.seed).to_json()
     elif args.stack is not None:
-        from uamcas_mav.tools.run_stack import fly_on_stack  # imports this module: here, not at the top
+        from uamcas_mav.runner.stack import fly_on_stack  # imports this module: here, not at the top
 
         # SIGTERM unwinds like Ctrl-C, so the stack, the daemon and the emitter are stopped by their PIDs
         signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
@@ -408,7 +408,7 @@ def main(args: argparse.Namespace) -> int:
         result = fly(islands, args.scenario, args.config, cas=not args.no_cas, seed=args.seed, mqtt=args.mqtt,
                      workdir=work, busy_wait=args.busy_wait, speculation=args.speculation)  # fmt: skip
         if args.plot:
-            from uamcas_mav.tools.plot import plot_run
+            from uamcas_mav.ops.plot import plot_run
 
             for path in plot_run(work, islands):
                 print(f"wrote {path}", file=sys.stderr)

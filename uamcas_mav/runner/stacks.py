@@ -29,7 +29,7 @@ from typing import IO, Literal
 
 from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import Islands
-from uamcas_mav.tools.processes import ROOT
+from uamcas_mav.runner.processes import ROOT
 
 Stack = Literal["ardupilot", "quadplane", "px4"]
 STACKS: tuple[Stack, ...] = ("ardupilot", "quadplane", "px4")

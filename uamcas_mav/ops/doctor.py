@@ -31,7 +31,7 @@ from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.endpoint import Endpoint, parse_endpoint
 from uamcas_mav.mavlink.peer import PeerGate, autopilot_rule
 from uamcas_mav.mqtt.publisher import parse_mqtt_url, tls_context
-from uamcas_mav.tools import gcs
+from uamcas_mav.peers import gcs
 
 M = mavutil.mavlink
 PACKAGES = ("pymavlink", "mavsdk", "aiomqtt", "numpy", "pyproj", "fastcrc")

@@ -35,12 +35,12 @@ from uamcas_mav.errors import UamcasError
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.route_mission import Convention, route_mission, stack_mission
 from uamcas_mav.mavlink.signing import load_key
+from uamcas_mav.peers import gcs
+from uamcas_mav.peers.emit import READY
+from uamcas_mav.runner.processes import free_udp_port, stop
+from uamcas_mav.runner.run import _routes, _start, _wait_listening, metrics
+from uamcas_mav.runner.stacks import Stack, StackProcess, start_stack, vehicle_params
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools import gcs
-from uamcas_mav.tools.emit import READY
-from uamcas_mav.tools.processes import free_udp_port, stop
-from uamcas_mav.tools.run import _routes, _start, _wait_listening, metrics
-from uamcas_mav.tools.stacks import Stack, StackProcess, start_stack, vehicle_params
 
 Traffic = Literal["autopilot", "direct", "both"]
 CONVENTION: dict[Stack, Convention] = {"ardupilot": "ardupilot", "quadplane": "ardupilot_vtol", "px4": "px4"}

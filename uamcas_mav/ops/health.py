@@ -11,17 +11,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
-from typing import Any
-
-
-def write_status(path: Path, data: dict[str, Any]) -> None:
-    """Atomically (a reader never sees half a file): to a temporary name, then renamed."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({"time": time.time(), "pid": os.getpid(), **data}) + "\n")
-    tmp.replace(path)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -12,9 +12,9 @@ from pathlib import Path
 
 from uamcas_mav.islands import load_islands
 from uamcas_mav.islands.configurations import CONFIGURATION_NAMES
+from uamcas_mav.runner.decide import render
+from uamcas_mav.runner.run import fly
 from uamcas_mav.scenario import load_scenario
-from uamcas_mav.tools.decide import render
-from uamcas_mav.tools.run import fly
 
 SCENARIO_5 = Path(__file__).resolve().parent.parent.parent / "scenarios/airborne/05_drone_headon_predictable.toml"
 
