@@ -164,7 +164,7 @@ class Sitl:
         self.signing = signing
         if signing is not None:  # wall clock: the signature's timestamps are real time (the protocol's rule)
             for codec in (self.ap_codec, self.sensor_codec):
-                signing.apply(codec, 0, time.time())
+                codec.use_signing(signing, 0, time.time())
         self.autopilot = Autopilot(islands, configuration, self.ap_codec.mav, system=SYSTEM)
         self.intruders = IntruderSet(
             intruder_specs(islands, scenario, configuration, scenario.departure_s),

@@ -36,7 +36,7 @@ from tests.mqtt_broker import Subscriber, broker
 from uamcas_mav.islands import load_islands
 from uamcas_mav.mavlink.codec import Codec
 from uamcas_mav.mavlink.signing import Signing
-from uamcas_mav.runner.run import metrics
+from uamcas_mav.runner.metrics import metrics
 from uamcas_mav.scenario import load_scenario
 
 SPEEDUP = 20.0
@@ -48,7 +48,7 @@ KEY_PHRASE, OTHER_PHRASE = "the vehicle's key", "a stranger's key"
 def hb(system: int, component: int, autopilot: int, phrase: str | None = None) -> bytes:
     c = Codec(system, component)
     if phrase is not None:
-        Signing(hashlib.sha256(phrase.encode()).digest()).apply(c, 0, time.time())
+        c.use_signing(Signing(hashlib.sha256(phrase.encode()).digest()), 0, time.time())
     return c.encode(c.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, autopilot, 0, 0, M.MAV_STATE_ACTIVE))
 
 

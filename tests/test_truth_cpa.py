@@ -1,4 +1,4 @@
-"""A flight's CPA from its truth (``uamcas_mav.runner.run.truth_cpa``), all intervals at once, against the
+"""A flight's CPA from its truth (``uamcas_mav.runner.metrics.truth_cpa``), all intervals at once, against the
 reference: one interval at a time, as ``metrics`` took it before (the same closest approach to the last
 bit, the same first interval and intruder to reach it, the same envelope verdicts)."""
 
@@ -13,7 +13,7 @@ from hypothesis.extra.numpy import arrays
 
 from uamcas_mav.geo.cpa import cpa
 from uamcas_mav.islands.configurations import Envelope
-from uamcas_mav.runner.run import truth_cpa
+from uamcas_mav.runner.metrics import truth_cpa
 
 ENV = Envelope("concentric", caution_m=2000.0, warning_m=500.0, collision_m=50.0, caution_half_height_m=300.0,
                warning_half_height_m=150.0, collision_half_height_m=30.0)  # fmt: skip

@@ -39,7 +39,7 @@ def heartbeat(system: int = 1, component: int = 1, autopilot: int = M.MAV_AUTOPI
               key: bytes | None = None, ts_unix_s: float | None = None) -> bytes:  # fmt: skip
     c = Codec(system, component)
     if key is not None:
-        Signing(key).apply(c, 0, time.time() if ts_unix_s is None else ts_unix_s)
+        c.use_signing(Signing(key), 0, time.time() if ts_unix_s is None else ts_unix_s)
     return c.encode(c.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, autopilot, 0, 0, M.MAV_STATE_ACTIVE))
 
 

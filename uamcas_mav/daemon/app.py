@@ -132,7 +132,7 @@ class Daemon:
         self.frame = geo.frame
         self.codec = Codec(1, COMPONENT)
         if signing is not None:
-            signing.apply(self.codec, MASTER_LINK_ID, time.time())
+            self.codec.use_signing(signing, MASTER_LINK_ID, time.time())
         self.master = master
         self.traffic_endpoint = traffic
         self.lockstep = lockstep
@@ -222,7 +222,7 @@ class Daemon:
                 if self.traffic_endpoint is not None:
                     self.traffic_codec = codec = Codec(1, COMPONENT)
                     if self.signing is not None:
-                        self.signing.apply(codec, TRAFFIC_LINK_ID, time.time())
+                        codec.use_signing(self.signing, TRAFFIC_LINK_ID, time.time())
                     traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic", peer_rule=SENSOR)
                     self.traffic_link = await stack.enter_async_context(traffic)
                     traffic.on_burst = self._burst

@@ -13,7 +13,7 @@ from typing import Any
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from uamcas_mav.mavlink.signing import Verifier
+from uamcas_mav.mavlink.signing import Signing, Verifier, timestamp_of
 
 MAVLinkMessage = mavlink.MAVLink_message
 #: A frame decoded as a row, not a message (``Codec.decode``'s ``rows``): (message id, source system,
@@ -121,6 +121,13 @@ class Codec:
         if self.verifier is None:
             self.verifier = Verifier(key)
         self.verifier.advance(timestamp)
+
+    def use_signing(self, signing: Signing, link_id: int, unix_s: float) -> None:
+        """A program's signing options on this codec: ``sign`` with the key at the local clock's time, and
+        unsigned frames dropped if the options require signatures."""
+        self.sign(signing.key, link_id, timestamp_of(unix_s))
+        assert self.verifier is not None
+        self.verifier.require = signing.require
 
     def tick(self, timestamp: int) -> None:
         """The local clock moved: the timestamps sent and the oldest new stream accepted follow it."""

@@ -16,14 +16,10 @@ import re
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.errors import UamcasError
-
-if TYPE_CHECKING:
-    from uamcas_mav.mavlink.codec import Codec
 
 SIGNED_FLAG = mavlink.MAVLINK_IFLAG_SIGNED
 SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN  # link id (1) + timestamp (6) + signature (6)
@@ -142,11 +138,6 @@ class Signing:
 
     key: bytes
     require: bool = False
-
-    def apply(self, codec: Codec, link_id: int, unix_s: float) -> None:
-        codec.sign(self.key, link_id, timestamp_of(unix_s))
-        assert codec.verifier is not None
-        codec.verifier.require = self.require
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -67,7 +67,7 @@ class Emitter:
         self.codec = Codec(system, M.MAV_COMP_ID_ADSB)
         self.signing = signing
         if signing is not None:
-            signing.apply(self.codec, 0, time.time())
+            self.codec.use_signing(signing, 0, time.time())
         self.to, self.ownship = to, ownship
         self.own = OwnTracker(self.frame)
         self.truth = truth

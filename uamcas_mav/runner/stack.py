@@ -37,8 +37,9 @@ from uamcas_mav.mavlink.route_mission import Convention, route_mission, stack_mi
 from uamcas_mav.mavlink.signing import load_key
 from uamcas_mav.peers import gcs
 from uamcas_mav.peers.emit import READY
+from uamcas_mav.runner.launch import daemon_routes, start_logged, wait_listening
+from uamcas_mav.runner.metrics import metrics
 from uamcas_mav.runner.processes import free_udp_port, stop
-from uamcas_mav.runner.run import _routes, _start, _wait_listening, metrics
 from uamcas_mav.runner.stacks import Stack, StackProcess, start_stack, vehicle_params
 from uamcas_mav.scenario import load_scenario
 
@@ -103,15 +104,15 @@ def fly_on_stack(
             if traffic != "autopilot":
                 port = free_udp_port()
                 direct, to = ["--traffic", f"udpin:127.0.0.1:{port}"], [*to, f"udpout:127.0.0.1:{port}"]
-            args = ["daemon", "--master", sp.daemon_url, "--config", configuration, "--routes", _routes(scenario),
+            args = ["daemon", "--master", sp.daemon_url, "--config", configuration, "--routes", daemon_routes(scenario),
                     "--log-dir", str(events.parent), *depart, *direct,
                     *(signed and [*signed, "--require-signing"])]  # fmt: skip
-            procs.append(_start(args, work / "daemon.log"))
-            _wait_listening(work / "daemon.log", procs[-1])
+            procs.append(start_logged(args, work / "daemon.log"))
+            wait_listening(work / "daemon.log", procs[-1])
         emit = ["emit", str(scenario_path), *(a for u in to for a in ("--to", u)), "--ownship", sp.traffic_in_url,
                 "--config", configuration, "--seed", str(seed), "--system", str(sp.system), "--truth", str(truth),
                 "--until-passed" if until_passed else "--until-landed", *signed]  # fmt: skip
-        emitter = _start(emit, work / "emit.log")
+        emitter = start_logged(emit, work / "emit.log")
         procs.append(emitter)
         _wait_text(work / "emit.log", READY, emitter)
         flight_s = 2 * MAX_FLIGHT_SIM_S / speedup + 120
