@@ -8,11 +8,21 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_vehicles.follow import FlightFollower
 from uamcas_mav.daemon import limits
-from uamcas_mav.daemon.flight import TRANSITIONS, FlightPhase, FlightPhases, IllegalFlightTransition
+from uamcas_mav.daemon.flight import (
+    EVENTS,
+    TRANSITIONS,
+    FlightPhase,
+    FlightPhases,
+    IllegalFlightTransition,
+    Trigger,
+    judge,
+)
 from uamcas_mav.daemon.inputs import OwnTracker
 from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.stacks import ArduPilotHandler, Px4Handler
@@ -141,6 +151,48 @@ def test_flight_phase_table_is_complete_and_enforced() -> None:
     f.to(FlightPhase.LANDED, "touched down")
     f.to(FlightPhase.AIRBORNE, "the next flight")
     assert f.flights == 2 and f.in_charge
+
+
+def test_the_flight_phases_are_driven_by_triggers() -> None:
+    """EVENTS, in the manner of h11's: every legal change has a trigger, a trigger a phase does not list
+    changes nothing there, and a reboot goes back to WAITING from everywhere else."""
+    P, T = FlightPhase, Trigger
+    assert {(source, target) for (source, _), target in EVENTS.items()} == {
+        (source, target) for source, targets in TRANSITIONS.items() for target in targets
+    }
+    assert all(EVENTS[(phase, T.REBOOTED)] is P.WAITING for phase in P if phase is not P.WAITING)
+    f = FlightPhases()
+    assert f.fire(T.TOUCHED_DOWN, "never flew") is None and f.phase is P.WAITING  # nothing to do here
+    assert f.fire(T.REBOOTED, "again") is None
+    f.fire(T.DEPARTURE_TO_RUN, "departure check")
+    f.fire(T.POSTPONED, "postponed")
+    assert f.phase is P.WATCHING
+    assert f.fire(T.OUTSIDE_MISSION, "airborne in LOITER") is None and f.phase is P.WATCHING  # said, not flown
+    ch = f.fire(T.MISSION_TAKE_OFF, "flight acquired")
+    assert (ch.source, ch.target, f.flights) == (P.WATCHING, P.AIRBORNE, 1)
+    f.fire(T.TOUCHED_DOWN, "touched down")
+    f.fire(T.REBOOTED, "autopilot rebooted")
+    assert f.phase is P.WAITING
+
+
+@given(st.sampled_from(FlightPhase), st.booleans(), st.booleans(), st.booleans(), st.booleans())
+def test_the_judged_trigger_is_the_vehicle_s_state(phase, own_state, on_ground, in_mission, departure) -> None:
+    """What ``judge`` says, read from the vehicle's reports alone: a take-off, a touch-down, the first own
+    state's three outcomes; the trigger it gives, if the phase lists it, is a legal change."""
+    P, T = FlightPhase, Trigger
+    t = judge(phase, own_state=own_state, on_ground=on_ground, in_mission=in_mission, departure_to_run=departure)
+    if phase is P.WAITING:
+        expected = None if not own_state else (T.FOUND_FLYING if not on_ground else
+                                                T.DEPARTURE_TO_RUN if departure else T.NO_DEPARTURE)  # fmt: skip
+    elif phase is P.DEPARTURE:
+        expected = None if on_ground else T.TOOK_OFF
+    elif phase is P.AIRBORNE:
+        expected = T.TOUCHED_DOWN if on_ground else None
+    else:
+        expected = None if on_ground else (T.MISSION_TAKE_OFF if in_mission else T.OUTSIDE_MISSION)
+    assert t is expected
+    if t is not None and t is not T.OUTSIDE_MISSION:
+        assert EVENTS[(phase, t)] in TRANSITIONS[phase]
 
 
 def _own(islands, z_m: float, vu: float = 0.0, armed: bool = True, xy=(0.0, 0.0)) -> OwnTracker:

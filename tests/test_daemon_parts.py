@@ -345,3 +345,29 @@ def test_the_collector_s_pauses_are_counted_by_generation_and_timed() -> None:
     gc.collect()  # removed: no longer counted
     assert dict(pauses.counts) == seen
     assert pauses.report()["max_ms"] == round(pauses.max_ms, 3)
+
+
+def test_the_impostor_guard_alerts_once_an_address_a_minute_and_a_few_in_all() -> None:
+    from uamcas_mav.daemon.impostors import FOREIGN_LOOKS_PER_S, IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
+
+    fake = Codec(1, 1)
+    hb = fake.encode(fake.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4))
+    gcs = Codec(255, 190)
+    other = gcs.encode(gcs.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4))
+    g = ImpostorGuard()
+    first = g.look(hb, ("127.0.0.1", 5000), 0.0, 1)
+    assert first.alerts == ("another HEARTBEAT as the autopilot 1:1 from 127.0.0.1:5000: ignored",)
+    assert g.look(hb, ("127.0.0.1", 5000), 0.5, 1).alerts == ()  # the same address, within the minute
+    assert g.look(other, ("127.0.0.1", 5001), 0.6, 1).alerts == ()  # a ground station is no impostor
+    assert g.look(hb, ("127.0.0.1", 5000), 0.7, 2).alerts == ()  # another system's autopilot: not ours
+    looked = [g.look(hb, ("127.0.0.1", 6000 + k), 2.0 + k, 1) for k in range(12)]  # a spoofer's new ports
+    said = [x for x in looked if x.alerts]
+    assert len(said) == IMPOSTOR_ALERTS_PER_MIN - 1 and sum(x.began_holding for x in looked) == 1
+    assert g.stats["impostor_alerts_held"] == 12 - (IMPOSTOR_ALERTS_PER_MIN - 1)
+    later = g.look(hb, ("127.0.0.1", 7000), 120.0, 1)  # the minute past: the next alert names the held
+    assert later.alerts == ("another HEARTBEAT as the autopilot 1:1 from 127.0.0.1:7000: ignored "
+                            "(10 other address(es) since the last alert)",)  # fmt: skip
+    flood = ImpostorGuard()
+    for _ in range(FOREIGN_LOOKS_PER_S + 5):
+        flood.look(other, ("127.0.0.1", 5001), 10.0, 1)
+    assert flood.stats["foreign_not_examined"] == 5

@@ -36,7 +36,8 @@ from uamcas_mav.daemon import hugepages, limits
 from uamcas_mav.daemon.authority import Authority
 from uamcas_mav.daemon.clock import AutopilotClock
 from uamcas_mav.daemon.confirm import CommandTracker, Outcome
-from uamcas_mav.daemon.flight import FlightPhase, FlightPhases
+from uamcas_mav.daemon.flight import FlightPhase, FlightPhases, Trigger, judge
+from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
@@ -63,9 +64,6 @@ from uamcas_mav.status_file import write_status
 M = mavlink
 COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE
 MASTER_LINK_ID, TRAFFIC_LINK_ID = 0, 1  # the signature's link ids of the daemon's two links
-FOREIGN_LOOKS_PER_S = 20  # datagrams from other addresses looked into a second, for the impostor alert
-IMPOSTOR_REPEAT_S = 60.0  # one alert an address a minute
-IMPOSTOR_ALERTS_PER_MIN = 3  # and a few a minute in all: a spoofer changing source ports floods nobody
 _log = logging.getLogger("uamcas.daemon")
 SEVERITY = {
     AlertLevel.INFO: M.MAV_SEVERITY_INFO,
@@ -87,6 +85,7 @@ ARM_RETRY_S = 2.0
 NO_AUTOPILOT_SAY_S = 3.0  # free-running: no autopilot HEARTBEAT this long after start, and the daemon says so
 WAITING_SAY_S = 30.0  # and again this often while it waits, when what came instead has changed
 F = FlightPhase
+T = Trigger
 LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for it
 
 
@@ -170,11 +169,7 @@ class Daemon:
         self._cpu0: float | None = None  # process CPU time when the link opened
         self.traffic_link: Link | None = None
         self.traffic_codec: Codec | None = None
-        self._foreign_codec = Codec(1, COMPONENT)  # decodes what other addresses send, for the alert only
-        self._foreign_window_s, self._foreign_looks = -math.inf, 0
-        self._impostors: dict[str, float] = {}  # address -> when it was last seen (pruned after a minute)
-        self._impostor_alerts: list[float] = []  # when the alerts of the last minute went out
-        self._impostors_held = 0  # addresses seen since the last alert and not alerted on
+        self.impostors = ImpostorGuard()
         self._outbox: list[Any] = []
         self._lockstep_t_s = 0.0
         self._limits_checked = False
@@ -276,7 +271,7 @@ class Daemon:
         """Everything the daemon counted: what it did, and every input it dropped and why."""
         link = self.link
         return {
-            "daemon": dict(self.stats),
+            "daemon": {**self.stats, **self.impostors.stats},
             "track_inputs": dict(self.engine.tracks.drops),
             "adsb": dict(self.tracks.stats),
             "own_state_rejected": self.own.rejected,
@@ -378,46 +373,20 @@ class Daemon:
             self._flush_free()
 
     def _foreign(self, data: bytes, addr: tuple[str, int]) -> None:
-        """A datagram from an address that is not the autopilot's: dropped by the link. A HEARTBEAT in it
-        that claims the autopilot's ids is an alert (once per address a minute), never a takeover.
-        Looked into at most FOREIGN_LOOKS_PER_S times a second: a flood from elsewhere costs little."""
+        """A datagram from an address that is not the autopilot's, dropped by the link: a HEARTBEAT in it
+        that claims the autopilot's ids is an alert (``daemon/impostors.py``), never a takeover."""
         if self.autopilot_system is None:
             return
-        now = time.monotonic()
-        if now - self._foreign_window_s >= 1.0:
-            self._foreign_window_s, self._foreign_looks = now, 0
-        if self._foreign_looks >= FOREIGN_LOOKS_PER_S:
-            self.stats["foreign_not_examined"] += 1
-            return
-        self._foreign_looks += 1
-        for m in self._foreign_codec.decode(data):
-            if (m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.autopilot_system
-                    and m.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1):  # fmt: skip
-                self.stats["impostor_heartbeats"] += 1
-                who = f"{addr[0]}:{addr[1]}"
-                if now - self._impostors.get(who, -math.inf) < IMPOSTOR_REPEAT_S:
-                    continue
-                if len(self._impostors) >= 64:  # bounded: at most FOREIGN_LOOKS_PER_S new ones a second
-                    self._impostors = {a: t for a, t in self._impostors.items() if now - t < IMPOSTOR_REPEAT_S}
-                self._impostors[who] = now
-                self._impostor_alerts = [t for t in self._impostor_alerts if now - t < 60.0]
-                if len(self._impostor_alerts) >= IMPOSTOR_ALERTS_PER_MIN:
-                    self.stats["impostor_alerts_held"] += 1
-                    if self._impostors_held == 0:
-                        _log.warning("impostor HEARTBEATs from more addresses: alerts held (at most %d a minute, "
-                                     "counted in impostor_alerts_held)", IMPOSTOR_ALERTS_PER_MIN)  # fmt: skip
-                    self._impostors_held += 1
-                    continue
-                self._impostor_alerts.append(now)
-                held, self._impostors_held = self._impostors_held, 0
-                text = f"another HEARTBEAT as the autopilot {self.autopilot_system}:1 from {who}: ignored"
-                if held:
-                    text += f" ({held} other address(es) since the last alert)"
-                _log.warning("%s (the autopilot is %s)", text, self.link.peer if self.link is not None else "?")
-                self._event(self._now(), self.engine.phase.value, "impostor", None, text)
-                self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
-                self._publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
-                self._flush_free()
+        looked = self.impostors.look(data, addr, time.monotonic(), self.autopilot_system)
+        if looked.began_holding:
+            _log.warning("impostor HEARTBEATs from more addresses: alerts held (at most %d a minute, "
+                         "counted in impostor_alerts_held)", IMPOSTOR_ALERTS_PER_MIN)  # fmt: skip
+        for text in looked.alerts:
+            _log.warning("%s (the autopilot is %s)", text, self.link.peer if self.link is not None else "?")
+            self._event(self._now(), self.engine.phase.value, "impostor", None, text)
+            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
+            self._publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
+            self._flush_free()
 
     def _why_no_autopilot(self) -> str:
         if isinstance(self.link, UdpLink) and self.link.peer is None and self.link.gate.refused:
@@ -657,8 +626,7 @@ class Daemon:
         self.stats["autopilot_reboots"] += 1
         self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
         self.confirm.cancel()
-        if self.flight.phase is not F.WAITING:
-            self._flight_to(F.WAITING, "autopilot rebooted")
+        self._flight_on(T.REBOOTED, "autopilot rebooted")
         self._event(self._now(), "clear", "autopilot rebooted", None, "engine restarted on the new clock")
         self._publish("link", self._now(), {"event": "reboot", "outage_s": None})
         self._request_streams()
@@ -727,20 +695,32 @@ class Daemon:
         self._periodic(now_s, result)
 
     # ------------------------------------------------------------------ flights
-    def _flight_to(self, target: FlightPhase, reason: str) -> None:
-        ch = self.flight.to(target, reason)
+    def _flight_on(self, trigger: Trigger, reason: str) -> None:
+        """The flight-phase change a trigger makes (``daemon/flight.py``'s EVENTS), said; none, nothing."""
+        ch = self.flight.fire(trigger, reason)
+        if ch is None:
+            return
         label = f"flight {ch.source.value} -> {ch.target.value}"
         self._event(self._now(), self.engine.phase.value, label, None, reason)
         self._publish("flight_phase", self._now(), {"from": ch.source.value, "to": ch.target.value, "reason": reason})
 
+    def _judge_flight(self) -> Trigger | None:
+        """The flight trigger of what the vehicle reports now (``daemon/flight.py``'s ``judge``)."""
+        handler = self.handler
+        return judge(self.flight.phase, own_state=handler is not None and math.isfinite(self.own.z_m),
+                     on_ground=self.own.on_ground, in_mission=handler is not None and self.own.mode == handler.auto,
+                     departure_to_run=self.departure is not None and not self._mission_started)  # fmt: skip
+
     def _acquire(self, now_s: float) -> bool:
         """Judge the first full own state: already flying, a departure of the daemon's own, or watching."""
-        if self.handler is None or not math.isfinite(self.own.z_m):
+        trigger = self._judge_flight()
+        if trigger is None:
             return False
-        if not self.own.on_ground:
+        assert self.handler is not None
+        if trigger is T.FOUND_FLYING:
             self.departure = None
             self._mission_started = True
-            self._flight_to(F.AIRBORNE, "found flying")
+            self._flight_on(trigger, "found flying")
             self._event(
                 now_s,
                 self.engine.phase.value,
@@ -750,15 +730,17 @@ class Daemon:
             )
             self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: started in flight, reading the mission")
             self._download_mission()
-        elif self.departure is not None and not self._mission_started:
-            self._flight_to(F.DEPARTURE, f"departure check at t={self.departure.next_check_s or 0:.0f} s")
+        elif trigger is T.DEPARTURE_TO_RUN:
+            assert self.departure is not None
+            self._flight_on(trigger, f"departure check at t={self.departure.next_check_s or 0:.0f} s")
         else:
-            self._watch(f"no departure of its own: a flight started in {self.handler.mode_name(self.handler.auto)} "
-                        "is acquired at take-off (--depart-at S: the daemon starts one)")  # fmt: skip
+            auto = self.handler.mode_name(self.handler.auto)
+            self._watch(trigger, f"no departure of its own: a flight started in {auto} is acquired at take-off "
+                                 "(--depart-at S: the daemon starts one)")  # fmt: skip
         return True
 
-    def _watch(self, reason: str) -> None:
-        self._flight_to(F.WATCHING, reason)
+    def _watch(self, trigger: Trigger, reason: str) -> None:
+        self._flight_on(trigger, reason)
         self._statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: watching for a flight in the mission mode")
 
     def _download_mission(self) -> None:
@@ -768,11 +750,11 @@ class Daemon:
     def _flight_edges(self, now_s: float) -> None:
         """Take-off and touch-down, by the one airborne judgement (``OwnTracker.on_ground``)."""
         assert self.handler is not None
-        phase, on_ground, in_mission = self.flight.phase, self.own.on_ground, self.own.mode == self.handler.auto
-        if phase is F.DEPARTURE and not on_ground:
-            self._flight_to(F.AIRBORNE, "took off on the cleared route")
-        elif phase in (F.WATCHING, F.LANDED) and not on_ground:
-            if not in_mission:
+        phase, trigger = self.flight.phase, self._judge_flight()
+        if trigger is T.TOOK_OFF:
+            self._flight_on(trigger, "took off on the cleared route")
+        elif trigger in (T.OUTSIDE_MISSION, T.MISSION_TAKE_OFF):
+            if trigger is T.OUTSIDE_MISSION:
                 if not self._said_not_mission:
                     self._said_not_mission = True
                     self._event(now_s, self.engine.phase.value, "not acquired", None,
@@ -782,13 +764,13 @@ class Daemon:
             self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
             self.authority = Authority(self.handler)
             self._diverting, self._landing_commanded, self._said_not_mission = None, False, False
-            self._flight_to(F.AIRBORNE, "flight acquired")
+            self._flight_on(trigger, "flight acquired")
             mode = self.handler.mode_name(self.own.mode)
             self._event(now_s, self.engine.phase.value, "flight acquired", None, f"airborne in {mode}")
             self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: flight acquired, reading the mission")
             self._download_mission()
-        elif phase is F.AIRBORNE and on_ground:
-            self._flight_to(F.LANDED, "touched down" if self.own.armed else "landed and disarmed")
+        elif trigger is T.TOUCHED_DOWN:
+            self._flight_on(trigger, "touched down" if self.own.armed else "landed and disarmed")
             self.departure = None
             self.confirm.cancel()
         if phase is not F.WAITING:
@@ -901,7 +883,7 @@ class Daemon:
                 self._send(r)
         elif isinstance(decision, Postpone):
             self._statustext(M.MAV_SEVERITY_WARNING, "UAM-CAS: flight postponed, activity has not cleared")
-            self._watch("flight postponed")
+            self._watch(T.POSTPONED, "flight postponed")
 
     def _mission_done(self, done: str | None) -> None:
         if done == "uploaded" and not self._mission_started and self.handler is not None:
