@@ -246,11 +246,11 @@ def test_a_long_statustext_goes_out_in_chunks_that_put_it_back_together(text) ->
 def test_the_daemon_sends_a_long_alert_whole(islands) -> None:
     d = Daemon(islands, "multicopter", parse_endpoint("udpin:127.0.0.1:9"))
     text = "UAM-CAS: DescendAndHover to 218.8 m above V1 (666.8 m AMSL) -- drone head-on, rows 5/6/11/12/13"
-    d._statustext(M.MAV_SEVERITY_WARNING, text)
-    d._statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: short")
-    d._statustext(M.MAV_SEVERITY_WARNING, text)
+    d.out.statustext(M.MAV_SEVERITY_WARNING, text)
+    d.out.statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: short")
+    d.out.statustext(M.MAV_SEVERITY_WARNING, text)
     codec, rx = Codec(1, 196), Codec(255, 0)
-    msgs = rx.decode(b"".join(codec.encode(m) for m in d._outbox))
+    msgs = rx.decode(b"".join(codec.encode(m) for m in d.out.outbox))
     assert [m.get_type() for m in msgs] == ["STATUSTEXT"] * 5
     first, short, second = msgs[:2], msgs[2], msgs[3:]
     assert short.id == 0 and short.text == "UAM-CAS: short"

@@ -23,7 +23,7 @@ import time
 from collections import Counter
 from contextlib import AsyncExitStack
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -41,6 +41,7 @@ from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
+from uamcas_mav.daemon.output import Output
 from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.pauses import GcPauses
 from uamcas_mav.daemon.stacks import StackHandler, handler_for
@@ -49,14 +50,12 @@ from uamcas_mav.daemon.tlog import TlogWriter
 from uamcas_mav.geo.frame import geodesic_bearing_point, geodesic_distance_m
 from uamcas_mav.geo.polyline import first_ahead
 from uamcas_mav.islands import Islands
-from uamcas_mav.islands.configurations import WARNING
 from uamcas_mav.mavlink.codec import Codec, Row
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.peer import SENSOR, autopilot_rule
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.signing import Signing, timestamp_of
-from uamcas_mav.mavlink.statustext import statustext_chunks
 from uamcas_mav.mavlink.udp import BUSY_WAIT_S, FREE_BUSY_WAIT_S, MAX_BURST_S, UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
 from uamcas_mav.status_file import write_status
@@ -98,6 +97,14 @@ AUTOPILOT_ONLY = frozenset({
     "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK",
     "MISSION_CURRENT", "MISSION_ITEM_REACHED",
 })  # fmt: skip
+
+
+async def _cancel(tasks: list[asyncio.Task[None]]) -> None:
+    for t in tasks:
+        t.cancel()
+    for t in tasks:
+        with contextlib.suppress(asyncio.CancelledError):
+            await t
 
 
 class Daemon:
@@ -154,23 +161,14 @@ class Daemon:
         self.handler: StackHandler | None = None  # known from the autopilot's first HEARTBEAT
         self.authority: Authority | None = None
         self.log_dir = log_dir
-        self.tlog = TlogWriter(log_dir / "session.tlog") if log_dir is not None else None
-        self._events_out: IO[str] | None = None  # events.jsonl, a line as each happens (tail -f; a kill -9 loses none)
-        if log_dir is not None:
-            log_dir.mkdir(parents=True, exist_ok=True)
-            self._events_out = (log_dir / "events.jsonl").open("w", buffering=1)
-        self.mqtt = (
-            MqttPublisher(mqtt_url, vehicle_id, log_dir / "mqtt-outbox.jsonl" if log_dir else None, ca_file=mqtt_ca,
-                          password=mqtt_password)
-            if mqtt_url
-            else None
-        )
+        self.tlog: TlogWriter | None = None  # opened by run(), as the events file and the MQTT publisher
+        self.mqtt: MqttPublisher | None = None
+        self._mqtt_options = (mqtt_url, vehicle_id, mqtt_ca, mqtt_password)
         self.link: Link | None = None
         self._cpu0: float | None = None  # process CPU time when the link opened
         self.traffic_link: Link | None = None
         self.traffic_codec: Codec | None = None
         self.impostors = ImpostorGuard()
-        self._outbox: list[Any] = []
         self._lockstep_t_s = 0.0
         self._limits_checked = False
         self._degraded = False
@@ -183,80 +181,82 @@ class Daemon:
         self._diverting: DivertTo | None = None
         self._landing_commanded = False
         self._mission_started = False
-        self._last_collision_report: dict[int, float] = {}
         self._last_heartbeat_s = -math.inf
         self._last_setpoint_s = -math.inf
         self._last_state_s = -math.inf
         self._step_pending = False
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
-        self._text_id = 0  # the last long STATUSTEXT's id (its chunks share it)
+        self.out = Output(self.codec.mav, lockstep=lockstep, stats=self.stats)
 
     # ------------------------------------------------------------------ run
     async def run(self) -> None:
-        tasks: list[asyncio.Task[None]] = []
-        try:
-            async with AsyncExitStack() as stack:
-                # The links' pacing, lockstep or free-running: how long to poll, and whether the wall clock
-                # ends a burst (lockstep: the sim's steps, never the wall's)
-                poll_s = (BUSY_WAIT_S if self.lockstep else FREE_BUSY_WAIT_S) if self.busy_wait else 0.0
-                burst_s = None if self.lockstep else MAX_BURST_S
-                # the peer is earned by the lock-on's own test (and, locked, by the vehicle's system)
-                rule = autopilot_rule(lambda: self.autopilot_system)
-                master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s,
-                                   peer_rule=rule)  # fmt: skip
-                link = await stack.enter_async_context(master)
-                self.link = link
-                if self.tlog is not None:
-                    link.tap = self.tlog.write
-                link.on_burst = self._burst
-                if isinstance(link, UdpLink):
-                    link.burst_s = burst_s
-                    link.on_foreign = self._foreign
-                    link.take_rows(ADSB_ROWS, self._on_adsb_row)
-                if self.traffic_endpoint is not None:
-                    self.traffic_codec = codec = Codec(1, COMPONENT)
-                    if self.signing is not None:
-                        codec.use_signing(self.signing, TRAFFIC_LINK_ID, time.time())
-                    traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic", peer_rule=SENSOR)
-                    self.traffic_link = await stack.enter_async_context(traffic)
-                    traffic.on_burst = self._burst
-                    if isinstance(traffic, UdpLink):
-                        traffic.burst_s = burst_s
-                        traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
-                self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
-                self.gc.install()
-                pacing = "lockstep" if self.lockstep else "free-running"
-                polling = f", busy-waiting {poll_s * 1000:.0f} ms after each datagram" if poll_s else ""
-                _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, polling)
-                if self.departure is None:
-                    _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
-                              "pass --depart-at S for the daemon to start one")  # fmt: skip
-                tasks.append(asyncio.create_task(self._housekeeping(), name="housekeeping"))
-                if self.mqtt is not None:
-                    tasks.append(asyncio.create_task(self.mqtt.run(), name="mqtt"))
-                await asyncio.Event().wait()
-        finally:
-            for t in tasks:
-                t.cancel()
-            for t in tasks:
-                with contextlib.suppress(asyncio.CancelledError):
-                    await t
-            self.close()
+        """Every resource (the files, the publisher, the links, the tasks) in one exit stack: closed in the
+        reverse order, stats.json written after the links (their kernel drops) and before the files."""
+        async with AsyncExitStack() as stack:
+            self._open_outputs(stack)
+            # The links' pacing, lockstep or free-running: how long to poll, and whether the wall clock
+            # ends a burst (lockstep: the sim's steps, never the wall's)
+            poll_s = (BUSY_WAIT_S if self.lockstep else FREE_BUSY_WAIT_S) if self.busy_wait else 0.0
+            burst_s = None if self.lockstep else MAX_BURST_S
+            # the peer is earned by the lock-on's own test (and, locked, by the vehicle's system)
+            rule = autopilot_rule(lambda: self.autopilot_system)
+            master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s,
+                               peer_rule=rule)  # fmt: skip
+            link = await stack.enter_async_context(master)
+            self.link = self.out.link = link
+            if self.tlog is not None:
+                link.tap = self.tlog.write
+            link.on_burst = self._burst
+            if isinstance(link, UdpLink):
+                link.burst_s = burst_s
+                link.on_foreign = self._foreign
+                link.take_rows(ADSB_ROWS, self._on_adsb_row)
+            if self.traffic_endpoint is not None:
+                self.traffic_codec = codec = Codec(1, COMPONENT)
+                if self.signing is not None:
+                    codec.use_signing(self.signing, TRAFFIC_LINK_ID, time.time())
+                traffic = open_link(self.traffic_endpoint, codec, self._on_traffic, "traffic", peer_rule=SENSOR)
+                self.traffic_link = await stack.enter_async_context(traffic)
+                traffic.on_burst = self._burst
+                if isinstance(traffic, UdpLink):
+                    traffic.burst_s = burst_s
+                    traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
+            self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
+            self.gc.install()
+            pacing = "lockstep" if self.lockstep else "free-running"
+            polling = f", busy-waiting {poll_s * 1000:.0f} ms after each datagram" if poll_s else ""
+            _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, polling)
+            if self.departure is None:
+                _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
+                          "pass --depart-at S for the daemon to start one")  # fmt: skip
+            tasks = [asyncio.create_task(self._housekeeping(), name="housekeeping")]
+            if self.mqtt is not None:
+                tasks.append(asyncio.create_task(self.mqtt.run(), name="mqtt"))
+            stack.push_async_callback(_cancel, tasks)
+            await asyncio.Event().wait()
 
-    def close(self) -> None:
+    def _open_outputs(self, stack: contextlib.ExitStack | AsyncExitStack) -> None:
+        log_dir = self.log_dir
+        url, vehicle_id, ca_file, password = self._mqtt_options
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+        if url:
+            outbox = log_dir / "mqtt-outbox.jsonl" if log_dir else None
+            self.mqtt = self.out.mqtt = MqttPublisher(url, vehicle_id, outbox, ca_file=ca_file, password=password)
+            stack.callback(self.mqtt.close)
+        if log_dir is not None:
+            self.tlog = TlogWriter(log_dir / "session.tlog")
+            stack.callback(self.tlog.close)
+            # events.jsonl, a line as each happens (tail -f; a kill -9 loses none)
+            self.out.events_out = stack.enter_context((log_dir / "events.jsonl").open("w", buffering=1))
+        stack.callback(self._write_stats)
+
+    def _write_stats(self) -> None:
         self.gc.remove()
         if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
             stats = {**self.counters(), "heap": hugepages.heap()}  # read once: /proc walks every mapping
             (self.log_dir / "stats.json").write_text(json.dumps(stats, indent=1, sort_keys=True) + "\n")
-        if self._events_out is not None:
-            self._events_out.close()
-            self._events_out = None
-        if self.tlog is not None:
-            self.tlog.close()
-        if self.mqtt is not None:
-            self.mqtt.close()
 
     def status(self) -> dict[str, Any]:
         """For ``--status-file`` (a health check): is it connected, to what, doing what, and what it has
@@ -349,7 +349,7 @@ class Daemon:
             if self.watch.poll(time.monotonic()):
                 self._link_lost()
             self._check_own_state()
-            self._flush()
+            self.out.flush()
             if self.watch.up:
                 self._want_step()
                 self._burst()
@@ -367,10 +367,10 @@ class Daemon:
             self.stats["stranger_alerts"] += 1
             text = f"{name}: {text}: refused"
             _log.warning("SECURITY %s", text)
-            self._event(self._now(), self.engine.phase.value, "stranger", None, text)
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
-            self._publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
-            self._flush_free()
+            self.out.event(self._now(), self.engine.phase.value, "stranger", None, text)
+            self.out.statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
+            self.out.publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
+            self.out.flush_free()
 
     def _foreign(self, data: bytes, addr: tuple[str, int]) -> None:
         """A datagram from an address that is not the autopilot's, dropped by the link: a HEARTBEAT in it
@@ -383,10 +383,10 @@ class Daemon:
                          "counted in impostor_alerts_held)", IMPOSTOR_ALERTS_PER_MIN)  # fmt: skip
         for text in looked.alerts:
             _log.warning("%s (the autopilot is %s)", text, self.link.peer if self.link is not None else "?")
-            self._event(self._now(), self.engine.phase.value, "impostor", None, text)
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
-            self._publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
-            self._flush_free()
+            self.out.event(self._now(), self.engine.phase.value, "impostor", None, text)
+            self.out.statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {text}")
+            self.out.publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
+            self.out.flush_free()
 
     def _why_no_autopilot(self) -> str:
         if isinstance(self.link, UdpLink) and self.link.peer is None and self.link.gate.refused:
@@ -410,45 +410,8 @@ class Daemon:
         msg = self.codec.mav.heartbeat_encode(
             M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
         )
-        self._send(msg)
-        self._flush_free()
-
-    # ------------------------------------------------------------------ output
-    def _send(self, msg: Any) -> None:
-        """Queue a message. Lockstep: the queue goes out before the TIMESYNC answer (sending from a
-        reply would let the wall clock pick the sim step that handles it); free-running: at once."""
-        self._outbox.append(msg)
-
-    def _flush(self) -> None:
-        if self.link is not None:
-            for out in self._outbox:
-                self.link.send(out)
-        self._outbox.clear()
-
-    def _flush_free(self) -> None:
-        if not self.lockstep:
-            self._flush()
-
-    def _event(self, t_s: float, phase: str, action: str, track: int | None, detail: str = "", **extra: Any) -> None:
-        e = {"t_s": round(t_s, 3), "phase": phase, "action": action, "track": track, "detail": detail, **extra}
-        self.stats["events"] += 1  # kept in events.jsonl, not in memory: a day's flight would grow it
-        if self._events_out is not None:
-            self._events_out.write(json.dumps(e) + "\n")
-        _log.info("t=%.1f %s %s %s", t_s, phase, action, detail)
-
-    def _publish(self, kind: str, t_s: float, data: dict[str, Any]) -> None:
-        if self.mqtt is not None:
-            self.mqtt.event(kind, t_s, data)
-
-    def _statustext(self, severity: int, text: str) -> None:
-        """One STATUSTEXT, or a long text as MAVLink 2 chunks (``id`` and ``chunk_seq``) instead of cut at
-        50 bytes: a GCS that reassembles them (QGroundControl) shows the whole alert."""
-        chunks = statustext_chunks(text)
-        text_id = 0  # a single STATUSTEXT: shown at once
-        if len(chunks) > 1:
-            self._text_id = text_id = self._text_id % 0xFFFF + 1  # 1..65535, the same for every chunk
-        for seq, chunk in enumerate(chunks):
-            self._send(self.codec.mav.statustext_encode(severity, chunk, text_id, seq))
+        self.out.send(msg)
+        self.out.flush_free()
 
     # ------------------------------------------------------------------ input
     def _admitted(self, t: str, system: int, component: int) -> bool:
@@ -499,27 +462,27 @@ class Daemon:
                 self._lockstep_t_s = msg.ts1 / 1e9
                 self.step(msg.ts1 / 1e9)
                 link.cork()  # the step's commands and announcements and the answer: one datagram
-                self._flush()
+                self.out.flush()
                 link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
                 link.uncork()
         elif t.startswith("MISSION_") and t not in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
             replies, done = self.missions.handle(msg, self._timer())
             for r in replies:
-                self._send(r)
+                self.out.send(r)
             self._mission_done(done)
-            self._flush_free()
+            self.out.flush_free()
         elif t == "COMMAND_ACK":
             if msg.target_component in (0, COMPONENT):
                 ours, out = self.streams.on_ack(int(msg.command), int(msg.result), self._timer())
                 for r in out:
-                    self._send(r)
+                    self.out.send(r)
                 if not ours:
                     self._outcome(self.confirm.on_ack(int(msg.command), int(msg.result), self._timer()))
-                self._flush_free()
+                self.out.flush_free()
         elif t == "PARAM_VALUE":
             if self.params.on_value(msg):
                 self._check_limits()
-                self._flush_free()
+                self.out.flush_free()
         else:
             self.own.update(msg)
 
@@ -558,7 +521,7 @@ class Daemon:
         if outage is not None:
             self._link_restored(outage)
         if int(msg.custom_mode) != self.own.mode and self.handler is not None:
-            self._event(self._now(), self.engine.phase.value, f"mode {self.handler.mode_name(int(msg.custom_mode))}",
+            self.out.event(self._now(), self.engine.phase.value, f"mode {self.handler.mode_name(int(msg.custom_mode))}",
                         None, "armed" if msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED else "disarmed")  # fmt: skip
         self.own.update(msg)
         if self.authority is not None and self.flight.in_charge:
@@ -578,15 +541,15 @@ class Daemon:
         self.streams.target = self.params.target = self.missions.target = target
         self.streams.unwanted = self.handler.unwanted_streams
         _log.info("autopilot: %s (system %d, MAV_TYPE %d)", self.handler.name, sysid, msg.type)
-        self._event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
+        self.out.event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
         self._request_streams()
         for r in self.params.read(limits.names(self.handler.limits), self._timer()):
-            self._send(r)
-        self._flush_free()
+            self.out.send(r)
+        self.out.flush_free()
 
     def _request_streams(self) -> None:
         for r in self.streams.start(self._timer()):
-            self._send(r)
+            self.out.send(r)
 
     def _want_step(self) -> None:
         """Free-running: new input; the step runs once the link has handed over its whole burst."""
@@ -598,7 +561,7 @@ class Daemon:
         self._step_pending = False
         if self.clock.valid:
             self.step(self.clock.t_s)
-        self._flush()
+        self.out.flush()
 
     # ------------------------------------------------------------------ link events
     def _link_lost(self) -> None:
@@ -606,20 +569,20 @@ class Daemon:
         _log.warning("link lost: no autopilot heartbeat for %.0f s", self.watch.timeout_s)
         if self.link is not None:
             self.link.release_peer()  # udpin: earned again by the same test (a rebooted autopilot's new port)
-        self._event(self._now(), self.engine.phase.value, "link lost", None, "no autopilot heartbeat for 3 s")
-        self._publish("link", self._now(), {"event": "lost", "outage_s": None})
+        self.out.event(self._now(), self.engine.phase.value, "link lost", None, "no autopilot heartbeat for 3 s")
+        self.out.publish("link", self._now(), {"event": "lost", "outage_s": None})
 
     def _link_restored(self, outage_s: float) -> None:
         self.stats["link_restored"] += 1
         _log.warning("link restored after %.1f s", outage_s)
-        self._event(self._now(), self.engine.phase.value, "link restored", None, f"after {outage_s:.1f} s")
-        self._publish("link", self._now(), {"event": "restored", "outage_s": round(outage_s, 1)})
-        self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: link restored after {outage_s:.0f} s")
+        self.out.event(self._now(), self.engine.phase.value, "link restored", None, f"after {outage_s:.1f} s")
+        self.out.publish("link", self._now(), {"event": "restored", "outage_s": round(outage_s, 1)})
+        self.out.statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: link restored after {outage_s:.0f} s")
         self._request_streams()  # a reconnected port (TCP) or a rebooted radio may have forgotten them
         if not self.missions.items and self.flight.in_charge:
             for r in self.missions.download(self._timer()):
-                self._send(r)
-        self._flush_free()
+                self.out.send(r)
+        self.out.flush_free()
 
     def _rebooted(self) -> None:
         """The autopilot's clock went back: it rebooted. The engine starts again on the new clock."""
@@ -627,19 +590,19 @@ class Daemon:
         self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
         self.confirm.cancel()
         self._flight_on(T.REBOOTED, "autopilot rebooted")
-        self._event(self._now(), "clear", "autopilot rebooted", None, "engine restarted on the new clock")
-        self._publish("link", self._now(), {"event": "reboot", "outage_s": None})
+        self.out.event(self._now(), "clear", "autopilot rebooted", None, "engine restarted on the new clock")
+        self.out.publish("link", self._now(), {"event": "reboot", "outage_s": None})
         self._request_streams()
 
     def _handover(self, commanding: bool, reason: str) -> None:
         now = self._now()
         if not commanding:
             self.confirm.cancel()
-        self._event(
+        self.out.event(
             now, self.engine.phase.value, "UAM-CAS commanding" if commanding else "pilot has control", None, reason
         )
-        self._statustext(M.MAV_SEVERITY_WARNING if commanding else M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {reason}")
-        self._publish("authority", now, {"commanding": commanding, "reason": reason})
+        self.out.statustext(M.MAV_SEVERITY_WARNING if commanding else M.MAV_SEVERITY_CRITICAL, f"UAM-CAS: {reason}")
+        self.out.publish("authority", now, {"commanding": commanding, "reason": reason})
 
     # ------------------------------------------------------------------ one CAS step
     def step(self, now_s: float) -> None:
@@ -649,16 +612,16 @@ class Daemon:
             self._heartbeat_out()
         resend, failure = self.confirm.poll(self._timer())
         for r in resend:
-            self._send(r)
+            self.out.send(r)
         self._outcome(failure)
         replies, note = self.missions.poll(self._timer())
         for r in replies:
-            self._send(r)
+            self.out.send(r)
         if note:
-            self._event(now_s, self.engine.phase.value, "mission transfer failed", None, note)
-            self._statustext(M.MAV_SEVERITY_ERROR, f"UAM-CAS: {note}")
+            self.out.event(now_s, self.engine.phase.value, "mission transfer failed", None, note)
+            self.out.statustext(M.MAV_SEVERITY_ERROR, f"UAM-CAS: {note}")
         for r in self.streams.poll(self._timer()) + self.params.poll(self._timer()):
-            self._send(r)
+            self.out.send(r)
         self._check_limits()  # once, when every parameter has been answered or given up
         if self.lockstep:
             if self.watch.poll(self._link_clock()):
@@ -685,7 +648,7 @@ class Daemon:
         commanded = [m for m in result.manoeuvres if self._may_command(m)]
         for m in commanded:  # the commands first: they are what is urgent
             self._command(m, now_s)
-        self._flush_free()  # free-running: they leave now, before anything is logged or announced
+        self.out.flush_free()  # free-running: they leave now, before anything is logged or announced
         self._report_phases(result)
         for m in result.manoeuvres:
             if m not in commanded:
@@ -701,8 +664,9 @@ class Daemon:
         if ch is None:
             return
         label = f"flight {ch.source.value} -> {ch.target.value}"
-        self._event(self._now(), self.engine.phase.value, label, None, reason)
-        self._publish("flight_phase", self._now(), {"from": ch.source.value, "to": ch.target.value, "reason": reason})
+        self.out.event(self._now(), self.engine.phase.value, label, None, reason)
+        change = {"from": ch.source.value, "to": ch.target.value, "reason": reason}
+        self.out.publish("flight_phase", self._now(), change)
 
     def _judge_flight(self) -> Trigger | None:
         """The flight trigger of what the vehicle reports now (``daemon/flight.py``'s ``judge``)."""
@@ -721,14 +685,14 @@ class Daemon:
             self.departure = None
             self._mission_started = True
             self._flight_on(trigger, "found flying")
-            self._event(
+            self.out.event(
                 now_s,
                 self.engine.phase.value,
                 "re-acquired in flight",
                 None,
                 f"mode {self.handler.mode_name(self.own.mode)}, altitude {self.own.z_m:.0f} m above V1",
             )
-            self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: started in flight, reading the mission")
+            self.out.statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: started in flight, reading the mission")
             self._download_mission()
         elif trigger is T.DEPARTURE_TO_RUN:
             assert self.departure is not None
@@ -741,11 +705,11 @@ class Daemon:
 
     def _watch(self, trigger: Trigger, reason: str) -> None:
         self._flight_on(trigger, reason)
-        self._statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: watching for a flight in the mission mode")
+        self.out.statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: watching for a flight in the mission mode")
 
     def _download_mission(self) -> None:
         for r in self.missions.download(self._timer()):
-            self._send(r)
+            self.out.send(r)
 
     def _flight_edges(self, now_s: float) -> None:
         """Take-off and touch-down, by the one airborne judgement (``OwnTracker.on_ground``)."""
@@ -757,7 +721,7 @@ class Daemon:
             if trigger is T.OUTSIDE_MISSION:
                 if not self._said_not_mission:
                     self._said_not_mission = True
-                    self._event(now_s, self.engine.phase.value, "not acquired", None,
+                    self.out.event(now_s, self.engine.phase.value, "not acquired", None,
                                 f"airborne in {self.handler.mode_name(self.own.mode)}, not the mission")  # fmt: skip
                 return
             # a new flight
@@ -766,8 +730,8 @@ class Daemon:
             self._diverting, self._landing_commanded, self._said_not_mission = None, False, False
             self._flight_on(trigger, "flight acquired")
             mode = self.handler.mode_name(self.own.mode)
-            self._event(now_s, self.engine.phase.value, "flight acquired", None, f"airborne in {mode}")
-            self._statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: flight acquired, reading the mission")
+            self.out.event(now_s, self.engine.phase.value, "flight acquired", None, f"airborne in {mode}")
+            self.out.statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: flight acquired, reading the mission")
             self._download_mission()
         elif trigger is T.TOUCHED_DOWN:
             self._flight_on(trigger, "touched down" if self.own.armed else "landed and disarmed")
@@ -786,7 +750,7 @@ class Daemon:
         )
         self._mission_total, self._mission_id = total, mid
         if changed and self.missions.state not in ("uploading", "downloading"):
-            self._event(now_s, self.engine.phase.value, "mission changed", None, f"{total} items: reading it again")
+            self.out.event(now_s, self.engine.phase.value, "mission changed", None, f"{total} items: reading it again")
             self._download_mission()
 
     def _start_when_ready(self, now_s: float) -> None:
@@ -801,7 +765,7 @@ class Daemon:
             return
         arm = [self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)]
         for msg in self.confirm.submit(ARMING, arm, self._timer(), None, None, now_s):
-            self._send(msg)
+            self.out.send(msg)
 
     def _started_arming(self, o: Outcome) -> bool:
         """The departure's ARM and MISSION_START outcomes: after the ARM, the start; a refusal of either
@@ -816,7 +780,7 @@ class Daemon:
             # without take-off) and switch it to AUTO on the ground, where it can no longer be armed
             start = [self.handler.command_long(M.MAV_CMD_MISSION_START, 0)]
             for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now(), 1):
-                self._send(msg)
+                self.out.send(msg)
             return True
         if not o.executed and self._timer() - since < READY_WAIT_S:
             self.stats[f"{o.label.replace(' ', '_')}_refused"] += 1
@@ -838,15 +802,15 @@ class Daemon:
         if degraded != self._degraded:
             self._degraded = degraded
             text = "degraded: no own state for 3 s" if degraded else "own state restored"
-            self._event(self._now(), self.engine.phase.value, text, None, "GLOBAL_POSITION_INT")
-            self._statustext(M.MAV_SEVERITY_ERROR if degraded else M.MAV_SEVERITY_NOTICE, f"UAM-CAS {text}")
+            self.out.event(self._now(), self.engine.phase.value, text, None, "GLOBAL_POSITION_INT")
+            self.out.statustext(M.MAV_SEVERITY_ERROR if degraded else M.MAV_SEVERITY_NOTICE, f"UAM-CAS {text}")
             if degraded:
-                self._publish("alert", self._now(), {"level": "DEGRADED", "reason": text, "track": None})
+                self.out.publish("alert", self._now(), {"level": "DEGRADED", "reason": text, "track": None})
         live = self.streams.live(now)
         if live != self._streams_live:
             self._streams_live = live
             _log.info("streams live: %s", ", ".join(k for k, v in live.items() if v) or "none")
-            self._publish("streams", self._now(), {"live": live, "own_state": "degraded" if degraded else "ok"})
+            self.out.publish("streams", self._now(), {"live": live, "own_state": "degraded" if degraded else "ok"})
 
     def _check_limits(self) -> None:
         if self._limits_checked or self.handler is None or not self.params.done:
@@ -855,12 +819,12 @@ class Daemon:
         config = self.islands.configurations[self.configuration]
         findings = limits.check(self.handler.limits, self.params.values, config)
         for f in findings:
-            self._event(self._now(), self.engine.phase.value, "vehicle limit", None, f.describe(), short=f.short)
+            self.out.event(self._now(), self.engine.phase.value, "vehicle limit", None, f.describe(), short=f.short)
             sign = "<" if f.short else ">"
             what = f.quantity.removesuffix("_m_s")
-            self._statustext(M.MAV_SEVERITY_WARNING,
+            self.out.statustext(M.MAV_SEVERITY_WARNING,
                              f"UAM-CAS: {what} {f.stack_value:.1f}{sign}{f.assumed:.1f} m/s {f.param}")  # fmt: skip
-        self._publish("limits", self._now(), {"findings": [dataclasses.asdict(f) for f in findings]})
+        self.out.publish("limits", self._now(), {"findings": [dataclasses.asdict(f) for f in findings]})
 
     def _ground(self, decision: Manoeuvre, now_s: float) -> None:
         extra = (
@@ -868,9 +832,9 @@ class Daemon:
             if isinstance(decision, DepartOnRoute)
             else {}
         )
-        self._event(now_s, "ground", decision.describe(), decision.track_id, decision.reason, **extra)
-        self._statustext(M.MAV_SEVERITY_NOTICE, f"UAM-CAS: {decision.describe()}")
-        self._publish(
+        self.out.event(now_s, "ground", decision.describe(), decision.track_id, decision.reason, **extra)
+        self.out.statustext(M.MAV_SEVERITY_NOTICE, f"UAM-CAS: {decision.describe()}")
+        self.out.publish(
             "departure",
             now_s,
             {"decision": decision.describe(), "reason": decision.reason, "route": extra.get("route"),
@@ -880,9 +844,9 @@ class Daemon:
             assert self.handler is not None
             items = stack_mission(route_mission(self.islands.geography, decision.route), self.handler.convention)
             for r in self.missions.upload(items, self._timer()):
-                self._send(r)
+                self.out.send(r)
         elif isinstance(decision, Postpone):
-            self._statustext(M.MAV_SEVERITY_WARNING, "UAM-CAS: flight postponed, activity has not cleared")
+            self.out.statustext(M.MAV_SEVERITY_WARNING, "UAM-CAS: flight postponed, activity has not cleared")
             self._watch(T.POSTPONED, "flight postponed")
 
     def _mission_done(self, done: str | None) -> None:
@@ -892,12 +856,13 @@ class Daemon:
             self._start_pending_since = self._timer()
         elif done == "refused":
             why = ", ".join(k for k in self.missions.stats if k.startswith("upload_ack_"))
-            self._event(self._now(), "ground", "mission upload refused", None, why, status="failed")
-            self._statustext(M.MAV_SEVERITY_CRITICAL, "UAM-CAS: mission upload refused by the autopilot")
-            self._publish("alert", self._now(), {"level": "CRITICAL", "reason": f"mission upload refused ({why})",
+            self.out.event(self._now(), "ground", "mission upload refused", None, why, status="failed")
+            self.out.statustext(M.MAV_SEVERITY_CRITICAL, "UAM-CAS: mission upload refused by the autopilot")
+            self.out.publish("alert", self._now(), {"level": "CRITICAL", "reason": f"mission upload refused ({why})",
                                                  "track": None})  # fmt: skip
         elif done == "downloaded":
-            self._event(self._now(), self.engine.phase.value, "mission read", None, f"{len(self.missions.items)} items")
+            items = f"{len(self.missions.items)} items"
+            self.out.event(self._now(), self.engine.phase.value, "mission read", None, items)
 
     def _may_command(self, m: Manoeuvre) -> bool:
         """A manoeuvre ``_fly`` would turn into commands (the rest it only records)."""
@@ -908,19 +873,19 @@ class Daemon:
         label = m.describe()
         phase = self.engine.phase.value
         if isinstance(m, Continue):
-            self._event(now_s, phase, label, m.track_id, m.reason, status="executed")
+            self.out.event(now_s, phase, label, m.track_id, m.reason, status="executed")
             return
         assert self.handler is not None and self.authority is not None
         if not self.flight.in_charge:
             self.stats["not_in_charge"] += 1
-            self._event(now_s, phase, label, m.track_id, f"no flight acquired ({self.flight.phase.value})",
+            self.out.event(now_s, phase, label, m.track_id, f"no flight acquired ({self.flight.phase.value})",
                         status="advisory")  # fmt: skip
             return
         if not self.authority.may_command:
             self.stats["advisory_only"] += 1
-            self._event(now_s, phase, label, m.track_id, self.authority.reason, status="advisory")
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS advises {label}")
-            self._publish(
+            self.out.event(now_s, phase, label, m.track_id, self.authority.reason, status="advisory")
+            self.out.statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS advises {label}")
+            self.out.publish(
                 "manoeuvre", now_s, {"action": label, "executed": False, "detail": "advisory: pilot has control",
                                      "track": m.track_id, "requested_t_s": now_s},
             )  # fmt: skip
@@ -934,7 +899,7 @@ class Daemon:
         commands = self.handler.commands(m, self.own)
         self.authority.requested(commands)
         for msg in self.confirm.submit(m.describe(), commands, self._timer(), m.track_id, m, now_s):
-            self._send(msg)
+            self.out.send(msg)
         self._last_setpoint_s = now_s
 
     def _outcome(self, o: Outcome | None) -> None:
@@ -943,21 +908,21 @@ class Daemon:
         phase = "ground" if o.label in (MISSION_START, ARMING) else self.engine.phase.value
         status = "executed" if o.executed else "failed"
         o = dataclasses.replace(o, t_s=self._now())  # reported on the autopilot's clock
-        self._event(o.t_s, phase, o.label, o.track, o.detail, status=status, requested_t_s=round(o.requested_s, 3))
-        self._publish(
+        self.out.event(o.t_s, phase, o.label, o.track, o.detail, status=status, requested_t_s=round(o.requested_s, 3))
+        self.out.publish(
             "manoeuvre", o.t_s, {"action": o.label, "executed": o.executed, "detail": o.detail, "track": o.track,
                                  "requested_t_s": o.requested_s},
         )  # fmt: skip
         if o.executed:
             assert self.authority is not None
             self.authority.executed(o.mode)
-            self._statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {o.label}")
+            self.out.statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {o.label}")
             if isinstance(o.item, DivertTo):
                 self._diverting = o.item
                 self._landing_commanded = False
         else:
-            self._statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS FAILED {o.label}: pilot take over")
-            self._publish("alert", o.t_s, {"level": "CRITICAL", "reason": f"{o.label} not executed: {o.detail}",
+            self.out.statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS FAILED {o.label}: pilot take over")
+            self.out.publish("alert", o.t_s, {"level": "CRITICAL", "reason": f"{o.label} not executed: {o.detail}",
                                            "track": o.track})  # fmt: skip
 
     def _divert_landing(self, now_s: float) -> None:
@@ -970,14 +935,14 @@ class Daemon:
             assert self.authority is not None
             self.authority.requested(commands)
             for msg in self.confirm.submit(f"land at {d.vertiport}", commands, self._timer(), None, None, now_s):
-                self._send(msg)
+                self.out.send(msg)
 
     def _report_phases(self, result: StepResult) -> None:
         for ch in result.phase_changes:
-            self._event(
+            self.out.event(
                 ch.t_s, ch.target.value, f"phase {ch.source.value} -> {ch.target.value}", ch.track_id, ch.reason
             )
-            self._publish(
+            self.out.publish(
                 "phase", ch.t_s, {"from": ch.source.value, "to": ch.target.value, "reason": ch.reason,
                                   "track": ch.track_id},
             )  # fmt: skip
@@ -985,48 +950,28 @@ class Daemon:
     def _announce(self, result: StepResult, now_s: float) -> None:
         """The step's alerts (STATUSTEXT, MQTT) and COLLISION reports."""
         for a in result.alerts:
-            self._statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}")
-            self._publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
-        self._collisions(result, now_s)
-
-    def _collisions(self, result: StepResult, now_s: float) -> None:
-        """COLLISION (#247) for each track inside its caution envelope or worse, at 1 Hz per threat."""
-        threats = self.engine.threats()
-        for tid in [t for t in self._last_collision_report if t not in threats]:
-            del self._last_collision_report[tid]
-        for tid, (level, horizontal_m, vertical_m) in threats.items():
-            if now_s - self._last_collision_report.get(tid, -math.inf) < 1.0:
-                continue
-            self._last_collision_report[tid] = now_s
-            threat = M.MAV_COLLISION_THREAT_LEVEL_HIGH if level >= WARNING else M.MAV_COLLISION_THREAT_LEVEL_LOW
-            action = (
-                M.MAV_COLLISION_ACTION_REPORT
-                if not self.confirm.busy and result.phase.value in ("detect", "clear")
-                else M.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY
-            )
-            self._send(
-                self.codec.mav.collision_encode(
-                    M.MAV_COLLISION_SRC_ADSB, tid, action, threat, 0.0, vertical_m, horizontal_m
-                )
-            )
+            self.out.statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}")
+            self.out.publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
+        moving = self.confirm.busy or result.phase.value not in ("detect", "clear")
+        self.out.collisions(self.engine.threats(), now_s, moving)
 
     def _periodic(self, now_s: float, result: StepResult) -> None:
         assert self.handler is not None
         may = self.authority is not None and self.authority.may_command and self.flight.in_charge
         if now_s - self._last_setpoint_s >= SETPOINT_PERIOD_S and may:
             for msg in self.handler.periodic(self.own):
-                self._send(msg)
+                self.out.send(msg)
             self._last_setpoint_s = now_s
         if self.mqtt is not None and now_s - self._last_state_s >= 1.0:
             self._last_state_s = now_s
             o = self.own
             lat, lon, alt = self.frame.point_to_geodetic(o.x_m, o.y_m, o.z_m)
-            self._publish(
+            self.out.publish(
                 "state", now_s, {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "ve_m_s": o.ve, "vn_m_s": o.vn,
                                  "vu_m_s": o.vu, "mode": self.handler.mode_name(o.mode), "armed": o.armed,
                                  "landed": o.on_ground, "phase": result.phase.value, "mission_seq": o.mission_seq},
             )  # fmt: skip
-            self._publish(
+            self.out.publish(
                 "tracks", now_s, {"live": result.live_tracks, "driving": result.driving_track,
                                   "threats": {str(k): v[0] for k, v in self.engine.threats().items()}},
             )  # fmt: skip
