@@ -42,6 +42,7 @@ from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
 from uamcas_mav.daemon.output import Output
+from uamcas_mav.daemon.pacing import FreeRunning, Lockstep, Pacing
 from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.pauses import GcPauses
 from uamcas_mav.daemon.stacks import StackHandler, handler_for
@@ -56,7 +57,7 @@ from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.peer import SENSOR, autopilot_rule
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.signing import Signing, timestamp_of
-from uamcas_mav.mavlink.udp import BUSY_WAIT_S, FREE_BUSY_WAIT_S, MAX_BURST_S, UdpLink
+from uamcas_mav.mavlink.udp import UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
 from uamcas_mav.status_file import write_status
 
@@ -141,7 +142,7 @@ class Daemon:
             self.codec.use_signing(signing, MASTER_LINK_ID, time.time())
         self.master = master
         self.traffic_endpoint = traffic
-        self.lockstep = lockstep
+        self.pacing: Pacing = Lockstep() if lockstep else FreeRunning()
         self.engine = AirborneEngine(islands, configuration, sensor_range_m=sensor_range_m)
         self.departure = DepartureCheck(islands, departure_s, routes) if departure_s is not None else None
         ground = [(x, y, v.elevation_amsl_m - geo.frame.origin_alt_amsl_m)
@@ -169,7 +170,6 @@ class Daemon:
         self.traffic_link: Link | None = None
         self.traffic_codec: Codec | None = None
         self.impostors = ImpostorGuard()
-        self._lockstep_t_s = 0.0
         self._limits_checked = False
         self._degraded = False
         self._streams_live: dict[str, bool] = {}
@@ -187,7 +187,7 @@ class Daemon:
         self._step_pending = False
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
-        self.out = Output(self.codec.mav, lockstep=lockstep, stats=self.stats)
+        self.out = Output(self.codec.mav, at_once=not lockstep, stats=self.stats)
 
     # ------------------------------------------------------------------ run
     async def run(self) -> None:
@@ -197,8 +197,7 @@ class Daemon:
             self._open_outputs(stack)
             # The links' pacing, lockstep or free-running: how long to poll, and whether the wall clock
             # ends a burst (lockstep: the sim's steps, never the wall's)
-            poll_s = (BUSY_WAIT_S if self.lockstep else FREE_BUSY_WAIT_S) if self.busy_wait else 0.0
-            burst_s = None if self.lockstep else MAX_BURST_S
+            poll_s, burst_s = self.pacing.poll_s(self.busy_wait), self.pacing.burst_s
             # the peer is earned by the lock-on's own test (and, locked, by the vehicle's system)
             rule = autopilot_rule(lambda: self.autopilot_system)
             master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s,
@@ -224,7 +223,7 @@ class Daemon:
                     traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
             self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
             self.gc.install()
-            pacing = "lockstep" if self.lockstep else "free-running"
+            pacing = self.pacing.name
             polling = f", busy-waiting {poll_s * 1000:.0f} ms after each datagram" if poll_s else ""
             _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, polling)
             if self.departure is None:
@@ -335,7 +334,7 @@ class Daemon:
                 else:
                     self.stats["status_file_busy"] += 1
             self._strangers()
-            if self.lockstep:
+            if self.pacing.housekeeping_in_step:
                 continue
             waited = time.monotonic() - started
             if self.handler is None and waited >= NO_AUTOPILOT_SAY_S and (waited >= said_at + WAITING_SAY_S or
@@ -458,8 +457,8 @@ class Daemon:
             if msg.autopilot != M.MAV_AUTOPILOT_INVALID and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
                 self._autopilot_heartbeat(msg)
         elif t == "TIMESYNC":
-            if self.lockstep and msg.tc1 == 0 and msg.get_srcComponent() == 1:
-                self._lockstep_t_s = msg.ts1 / 1e9
+            if isinstance(self.pacing, Lockstep) and msg.tc1 == 0 and msg.get_srcComponent() == 1:
+                self.pacing.t_s = msg.ts1 / 1e9
                 self.step(msg.ts1 / 1e9)
                 link.cork()  # the step's commands and announcements and the answer: one datagram
                 self.out.flush()
@@ -502,20 +501,14 @@ class Daemon:
         return self.clock.t_s if self.clock.valid else 0.0
 
     def _timer(self) -> float:
-        """The clock of command, stream and mission time-outs: sim time in lockstep (a run repeats
-        exactly), else monotonic time — a round trip takes wall time whatever the autopilot's speed-up."""
-        return self._lockstep_t_s if self.lockstep else time.monotonic()
-
-    def _link_clock(self) -> float:
-        """Link loss is judged on sim time in lockstep (a stalled machine is a paused simulation, not a
-        lost link), on monotonic time otherwise."""
-        return self._lockstep_t_s if self.lockstep else time.monotonic()
+        """The clock of command, stream and mission time-outs and of link loss (``daemon/pacing.py``)."""
+        return self.pacing.clock()
 
     def _autopilot_heartbeat(self, msg: Any) -> None:
         if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
             self.stats["other_autopilot"] += 1
             return
-        outage = self.watch.heard(self._link_clock())
+        outage = self.watch.heard(self._timer())
         if self.handler is None:
             self._lock_autopilot(msg)
         if outage is not None:
@@ -553,7 +546,7 @@ class Daemon:
 
     def _want_step(self) -> None:
         """Free-running: new input; the step runs once the link has handed over its whole burst."""
-        self._step_pending = not self.lockstep
+        self._step_pending = self.pacing.steps_per_burst
 
     def _burst(self) -> None:
         if not self._step_pending:
@@ -607,7 +600,7 @@ class Daemon:
     # ------------------------------------------------------------------ one CAS step
     def step(self, now_s: float) -> None:
         self.stats["steps"] += 1
-        if self.lockstep and now_s - self._last_heartbeat_s >= 1.0:
+        if self.pacing.housekeeping_in_step and now_s - self._last_heartbeat_s >= 1.0:
             self._last_heartbeat_s = now_s
             self._heartbeat_out()
         resend, failure = self.confirm.poll(self._timer())
@@ -623,8 +616,8 @@ class Daemon:
         for r in self.streams.poll(self._timer()) + self.params.poll(self._timer()):
             self.out.send(r)
         self._check_limits()  # once, when every parameter has been answered or given up
-        if self.lockstep:
-            if self.watch.poll(self._link_clock()):
+        if self.pacing.housekeeping_in_step:
+            if self.watch.poll(self._timer()):
                 self._link_lost()
             self._check_own_state()
         batch = self.tracks.take()

@@ -24,9 +24,9 @@ _log = logging.getLogger("uamcas.daemon")
 
 
 class Output:
-    def __init__(self, mav: mavlink.MAVLink, *, lockstep: bool, stats: Counter[str]) -> None:
+    def __init__(self, mav: mavlink.MAVLink, *, at_once: bool, stats: Counter[str]) -> None:
         self.mav = mav  # builds the messages: the companion's ids
-        self.lockstep = lockstep
+        self.at_once = at_once  # free-running: ``flush_free`` sends; lockstep: the step's answer does
         self.stats = stats  # the daemon's (events counted there: stats.json's daemon.events)
         self.outbox: list[Any] = []
         self.link: Link | None = None
@@ -47,7 +47,7 @@ class Output:
         self.outbox.clear()
 
     def flush_free(self) -> None:
-        if not self.lockstep:
+        if self.at_once:
             self.flush()
 
     def event(self, t_s: float, phase: str, action: str, track: int | None, detail: str = "", **extra: Any) -> None:
