@@ -30,12 +30,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
-from uamcas_mav.core.outputs import AlertLevel, Continue, DepartOnRoute, DivertTo, Manoeuvre, Postpone
+from uamcas_mav.core.outputs import AlertLevel, DepartOnRoute, Manoeuvre, Postpone
 from uamcas_mav.core.phases import Phase
 from uamcas_mav.daemon import hugepages, limits
-from uamcas_mav.daemon.authority import Authority
 from uamcas_mav.daemon.clock import AutopilotClock
-from uamcas_mav.daemon.confirm import CommandTracker, Outcome
+from uamcas_mav.daemon.commander import Commander
 from uamcas_mav.daemon.flight import FlightPhase, FlightPhases, Trigger, judge
 from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
@@ -48,8 +47,6 @@ from uamcas_mav.daemon.pauses import GcPauses
 from uamcas_mav.daemon.stacks import StackHandler, handler_for
 from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
-from uamcas_mav.geo.frame import geodesic_bearing_point, geodesic_distance_m
-from uamcas_mav.geo.polyline import first_ahead
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec, Row
 from uamcas_mav.mavlink.endpoint import Endpoint
@@ -72,16 +69,10 @@ SEVERITY = {
     AlertLevel.COLLISION: M.MAV_SEVERITY_EMERGENCY,
     AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
 }
-ARRIVED_M = 30.0
 #: The engine's phases whose judgement reads the course to the rejoin point (clear of conflict, judged
 #: from the resumed flight: AirborneEngine._threat_after_resume)
 RESUME_JUDGED = (Phase.TACTICAL, Phase.RECOVERING)
 OWN_STATE_TIMEOUT_S = 3.0  # no GLOBAL_POSITION_INT for this long: the CAS is degraded, and says so
-READY_WAIT_S = 120.0  # the longest the departure waits for the autopilot's pre-arm checks before arming
-SETPOINT_PERIOD_S = 0.2  # PX4 OFFBOARD wants >= 2 Hz
-MISSION_START = "mission start"  # starting the cleared route: confirmed like a manoeuvre
-ARMING = "arming"  # before the mission start, confirmed first
-ARM_RETRY_S = 2.0
 NO_AUTOPILOT_SAY_S = 3.0  # free-running: no autopilot HEARTBEAT this long after start, and the daemon says so
 WAITING_SAY_S = 30.0  # and again this often while it waits, when what came instead has changed
 F = FlightPhase
@@ -155,12 +146,8 @@ class Daemon:
         self.autopilot_system: int | None = None  # locked at the autopilot's first HEARTBEAT
         self.clock = AutopilotClock()
         self.watch = LinkWatch()
-        self.confirm = CommandTracker()
         self.missions = MissionClient(self.codec.mav)
-        self._mission_xy: tuple[list | None, np.ndarray] = (None, np.zeros((0, 2)))
-        self._resume_fresh = False  # the rejoin point and course computed this step
         self.handler: StackHandler | None = None  # known from the autopilot's first HEARTBEAT
-        self.authority: Authority | None = None
         self.log_dir = log_dir
         self.tlog: TlogWriter | None = None  # opened by run(), as the events file and the MQTT publisher
         self.mqtt: MqttPublisher | None = None
@@ -173,21 +160,19 @@ class Daemon:
         self._limits_checked = False
         self._degraded = False
         self._streams_live: dict[str, bool] = {}
-        self._start_pending_since: float | None = None  # route uploaded: arm and start once ready
-        self._arm_retry_at = -math.inf
         self._mission_total: int | None = None  # MISSION_CURRENT.total as last seen (a change: new mission)
         self._mission_id = 0
         self._said_not_mission = False
-        self._diverting: DivertTo | None = None
-        self._landing_commanded = False
         self._mission_started = False
         self._last_heartbeat_s = -math.inf
-        self._last_setpoint_s = -math.inf
         self._last_state_s = -math.inf
         self._step_pending = False
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
         self.out = Output(self.codec.mav, at_once=not lockstep, stats=self.stats)
+        self.commander = Commander(self.out, self.own, self.missions, self.frame, timer=self._timer, now=self._now,
+                                   stats=self.stats)  # fmt: skip
+        self.confirm = self.commander.confirm
 
     # ------------------------------------------------------------------ run
     async def run(self) -> None:
@@ -476,7 +461,8 @@ class Daemon:
                 for r in out:
                     self.out.send(r)
                 if not ours:
-                    self._outcome(self.confirm.on_ack(int(msg.command), int(msg.result), self._timer()))
+                    outcome = self.confirm.on_ack(int(msg.command), int(msg.result), self._timer())
+                    self.commander.outcome(outcome, self.engine.phase.value)
                 self.out.flush_free()
         elif t == "PARAM_VALUE":
             if self.params.on_value(msg):
@@ -517,8 +503,8 @@ class Daemon:
             self.out.event(self._now(), self.engine.phase.value, f"mode {self.handler.mode_name(int(msg.custom_mode))}",
                         None, "armed" if msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED else "disarmed")  # fmt: skip
         self.own.update(msg)
-        if self.authority is not None and self.flight.in_charge:
-            handover = self.authority.observe(int(msg.custom_mode), not self.own.on_ground)
+        if self.flight.in_charge:
+            handover = self.commander.observe(int(msg.custom_mode), not self.own.on_ground)
             if handover is not None:
                 self._handover(handover.commanding, handover.reason)
 
@@ -530,7 +516,7 @@ class Daemon:
         self.handler = handler_for(
             msg, self.codec.mav, self.frame, self.islands.configurations[self.configuration].decel_m_s2
         )
-        self.authority = Authority(self.handler)
+        self.commander.attach(self.handler)
         self.streams.target = self.params.target = self.missions.target = target
         self.streams.unwanted = self.handler.unwanted_streams
         _log.info("autopilot: %s (system %d, MAV_TYPE %d)", self.handler.name, sysid, msg.type)
@@ -606,7 +592,7 @@ class Daemon:
         resend, failure = self.confirm.poll(self._timer())
         for r in resend:
             self.out.send(r)
-        self._outcome(failure)
+        self.commander.outcome(failure, self.engine.phase.value)
         replies, note = self.missions.poll(self._timer())
         for r in replies:
             self.out.send(r)
@@ -623,31 +609,32 @@ class Daemon:
         batch = self.tracks.take()
         if self.flight.phase is F.WAITING and not self._acquire(now_s):
             return
-        self._resume_fresh = False
-        self.own.resume_course_rad = None  # this step's, or none: never a course from an older position
+        self.commander.step_begins()
         if self.engine.phase in RESUME_JUDGED:
-            self._update_resume_course()
+            self.commander.update_resume_course()
         self._flight_edges(now_s)
         if self.flight.phase is F.DEPARTURE and self.departure is not None and not self.departure.done:
             decision = self.departure.step(now_s, batch)
             if decision is not None:
                 self._ground(decision.decision, now_s)
             return
-        self._start_when_ready(now_s)
+        self.commander.start_when_ready(now_s)
         own = self.own.state()
         if not math.isfinite(own.t_s) or own.t_s > now_s:
             return
         result = self.engine.step(now_s, own, batch)
-        commanded = [m for m in result.manoeuvres if self._may_command(m)]
+        in_charge = self.flight.in_charge
+        commanded = [m for m in result.manoeuvres if self.commander.may_command(m, in_charge)]
         for m in commanded:  # the commands first: they are what is urgent
-            self._command(m, now_s)
+            self.commander.command(m, now_s)
         self.out.flush_free()  # free-running: they leave now, before anything is logged or announced
         self._report_phases(result)
         for m in result.manoeuvres:
             if m not in commanded:
-                self._fly(m, now_s)  # what is only recorded: Continue, or advice while not in command
+                # what is only recorded: Continue, or advice while not in command
+                self.commander.fly(m, now_s, self.engine.phase.value, self.flight.phase.value, in_charge)
         self._announce(result, now_s)
-        self._divert_landing(now_s)
+        self.commander.divert_landing(now_s)
         self._periodic(now_s, result)
 
     # ------------------------------------------------------------------ flights
@@ -719,8 +706,8 @@ class Daemon:
                 return
             # a new flight
             self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
-            self.authority = Authority(self.handler)
-            self._diverting, self._landing_commanded, self._said_not_mission = None, False, False
+            self.commander.new_flight()
+            self._said_not_mission = False
             self._flight_on(trigger, "flight acquired")
             mode = self.handler.mode_name(self.own.mode)
             self.out.event(now_s, self.engine.phase.value, "flight acquired", None, f"airborne in {mode}")
@@ -745,42 +732,6 @@ class Daemon:
         if changed and self.missions.state not in ("uploading", "downloading"):
             self.out.event(now_s, self.engine.phase.value, "mission changed", None, f"{total} items: reading it again")
             self._download_mission()
-
-    def _start_when_ready(self, now_s: float) -> None:
-        """Arm the uploaded route's vehicle once the autopilot's pre-arm checks pass; MISSION_START follows
-        the *confirmed* arming (``_started_arming``): ArduCopter takes a MISSION_START that arrives while
-        disarmed as a mode change to AUTO, and a vehicle armed after that never takes off."""
-        since = self._start_pending_since
-        if since is None or self.handler is None or self.confirm.busy or self._timer() < self._arm_retry_at:
-            return
-        ready = self.own.prearm_ok is not False
-        if not ready and self._timer() - since < READY_WAIT_S:
-            return
-        arm = [self.handler.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)]
-        for msg in self.confirm.submit(ARMING, arm, self._timer(), None, None, now_s):
-            self.out.send(msg)
-
-    def _started_arming(self, o: Outcome) -> bool:
-        """The departure's ARM and MISSION_START outcomes: after the ARM, the start; a refusal of either
-        arms and starts again ARM_RETRY_S later until READY_WAIT_S is spent — an autopilot refuses for a
-        while after its pre-arm bit is set (ArduCopter: "Mode change to AUTO failed: requires position"
-        until its EKF uses GPS). True: handled here; a final outcome is reported as usual."""
-        since = self._start_pending_since
-        if o.label not in (ARMING, MISSION_START) or since is None or self.handler is None:
-            return False
-        if o.executed and o.label == ARMING:
-            # once: a re-sent start can find the vehicle disarmed (ArduCopter disarms 10 s after an arming
-            # without take-off) and switch it to AUTO on the ground, where it can no longer be armed
-            start = [self.handler.command_long(M.MAV_CMD_MISSION_START, 0)]
-            for msg in self.confirm.submit(MISSION_START, start, self._timer(), None, None, self._now(), 1):
-                self.out.send(msg)
-            return True
-        if not o.executed and self._timer() - since < READY_WAIT_S:
-            self.stats[f"{o.label.replace(' ', '_')}_refused"] += 1
-            self._arm_retry_at = self._timer() + ARM_RETRY_S
-            return True
-        self._start_pending_since = None
-        return False
 
     # ------------------------------------------------------------------ health
     def _check_own_state(self) -> None:
@@ -846,7 +797,7 @@ class Daemon:
         if done == "uploaded" and not self._mission_started and self.handler is not None:
             self._mission_started = True
             self._mission_total = None  # our own upload: the next MISSION_CURRENT is the new baseline
-            self._start_pending_since = self._timer()
+            self.commander.route_uploaded()
         elif done == "refused":
             why = ", ".join(k for k in self.missions.stats if k.startswith("upload_ack_"))
             self.out.event(self._now(), "ground", "mission upload refused", None, why, status="failed")
@@ -856,79 +807,6 @@ class Daemon:
         elif done == "downloaded":
             items = f"{len(self.missions.items)} items"
             self.out.event(self._now(), self.engine.phase.value, "mission read", None, items)
-
-    def _may_command(self, m: Manoeuvre) -> bool:
-        """A manoeuvre ``_fly`` would turn into commands (the rest it only records)."""
-        may = self.authority is not None and self.authority.may_command
-        return may and self.flight.in_charge and not isinstance(m, Continue)
-
-    def _fly(self, m: Manoeuvre, now_s: float) -> None:
-        label = m.describe()
-        phase = self.engine.phase.value
-        if isinstance(m, Continue):
-            self.out.event(now_s, phase, label, m.track_id, m.reason, status="executed")
-            return
-        assert self.handler is not None and self.authority is not None
-        if not self.flight.in_charge:
-            self.stats["not_in_charge"] += 1
-            self.out.event(now_s, phase, label, m.track_id, f"no flight acquired ({self.flight.phase.value})",
-                        status="advisory")  # fmt: skip
-            return
-        if not self.authority.may_command:
-            self.stats["advisory_only"] += 1
-            self.out.event(now_s, phase, label, m.track_id, self.authority.reason, status="advisory")
-            self.out.statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS advises {label}")
-            self.out.publish(
-                "manoeuvre", now_s, {"action": label, "executed": False, "detail": "advisory: pilot has control",
-                                     "track": m.track_id, "requested_t_s": now_s},
-            )  # fmt: skip
-            return
-        self._command(m, now_s)
-
-    def _command(self, m: Manoeuvre, now_s: float) -> None:
-        assert self.handler is not None and self.authority is not None
-        if not self._resume_fresh:  # a parallel path is laid along the course to the rejoin point
-            self._update_resume_course()
-        commands = self.handler.commands(m, self.own)
-        self.authority.requested(commands)
-        for msg in self.confirm.submit(m.describe(), commands, self._timer(), m.track_id, m, now_s):
-            self.out.send(msg)
-        self._last_setpoint_s = now_s
-
-    def _outcome(self, o: Outcome | None) -> None:
-        if o is None or self._started_arming(o):
-            return
-        phase = "ground" if o.label in (MISSION_START, ARMING) else self.engine.phase.value
-        status = "executed" if o.executed else "failed"
-        o = dataclasses.replace(o, t_s=self._now())  # reported on the autopilot's clock
-        self.out.event(o.t_s, phase, o.label, o.track, o.detail, status=status, requested_t_s=round(o.requested_s, 3))
-        self.out.publish(
-            "manoeuvre", o.t_s, {"action": o.label, "executed": o.executed, "detail": o.detail, "track": o.track,
-                                 "requested_t_s": o.requested_s},
-        )  # fmt: skip
-        if o.executed:
-            assert self.authority is not None
-            self.authority.executed(o.mode)
-            self.out.statustext(M.MAV_SEVERITY_WARNING, f"UAM-CAS: {o.label}")
-            if isinstance(o.item, DivertTo):
-                self._diverting = o.item
-                self._landing_commanded = False
-        else:
-            self.out.statustext(M.MAV_SEVERITY_CRITICAL, f"UAM-CAS FAILED {o.label}: pilot take over")
-            self.out.publish("alert", o.t_s, {"level": "CRITICAL", "reason": f"{o.label} not executed: {o.detail}",
-                                           "track": o.track})  # fmt: skip
-
-    def _divert_landing(self, now_s: float) -> None:
-        d = self._diverting
-        if d is None or self._landing_commanded or self.handler is None or self.confirm.busy:
-            return
-        if float(geodesic_distance_m(self.own.lat_deg, self.own.lon_deg, d.lat_deg, d.lon_deg)) < ARRIVED_M:
-            self._landing_commanded = True
-            commands = self.handler.land_here()
-            assert self.authority is not None
-            self.authority.requested(commands)
-            for msg in self.confirm.submit(f"land at {d.vertiport}", commands, self._timer(), None, None, now_s):
-                self.out.send(msg)
 
     def _report_phases(self, result: StepResult) -> None:
         for ch in result.phase_changes:
@@ -950,11 +828,7 @@ class Daemon:
 
     def _periodic(self, now_s: float, result: StepResult) -> None:
         assert self.handler is not None
-        may = self.authority is not None and self.authority.may_command and self.flight.in_charge
-        if now_s - self._last_setpoint_s >= SETPOINT_PERIOD_S and may:
-            for msg in self.handler.periodic(self.own):
-                self.out.send(msg)
-            self._last_setpoint_s = now_s
+        self.commander.setpoints(now_s, self.flight.in_charge)
         if self.mqtt is not None and now_s - self._last_state_s >= 1.0:
             self._last_state_s = now_s
             o = self.own
@@ -968,23 +842,3 @@ class Daemon:
                 "tracks", now_s, {"live": result.live_tracks, "driving": result.driving_track,
                                   "threats": {str(k): v[0] for k, v in self.engine.threats().items()}},
             )  # fmt: skip
-
-    def _update_resume_course(self) -> None:
-        """Where to rejoin the mission — the first waypoint not yet abeam from the active one on (a
-        detour may have carried the vehicle past it: flying back would be a U-turn) — and the course to
-        it, which the engine judges clear of conflict against. Computed only in the steps that use it
-        (``RESUME_JUDGED`` phases, and before a command): a geodesic and the mission's polyline every
-        step were ~15 % of a lockstep step's work."""
-        self._resume_fresh = True
-        mission = self.missions.items
-        if not mission or not math.isfinite(self.own.x_m):
-            return
-        seq = min(max(self.own.mission_seq, 1), len(mission) - 1)
-        if seq >= 2 and all(item.lat_deg or item.lon_deg for item in mission[seq - 1 :]):
-            if self._mission_xy[0] is not mission:  # once per mission, not per own-state update
-                xy = np.array([self.frame.to_local(i.lat_deg, i.lon_deg, 0.0)[:2] for i in mission], float)
-                self._mission_xy = (mission, xy)
-            seq = first_ahead(self._mission_xy[1], seq, np.array([self.own.x_m, self.own.y_m]))
-        self.own.resume_seq = seq
-        _, lat, lon, _ = mission[seq]
-        self.own.resume_course_rad = geodesic_bearing_point(self.own.lat_deg, self.own.lon_deg, lat, lon)
