@@ -38,6 +38,7 @@ from uamcas_mav.daemon.commander import Commander
 from uamcas_mav.daemon.flight import FlightPhase, FlightPhases, Trigger, judge
 from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
+from uamcas_mav.daemon.intake import MISSION_PROTOCOL, Intake
 from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
 from uamcas_mav.daemon.output import Output
@@ -83,12 +84,6 @@ LISTENING = "listening on"  # logged once the link is up: `uamcas run` waits for
 ADSB_ID = M.MAVLINK_MSG_ID_ADSB_VEHICLE
 #: decoded as rows on UDP links (``Codec.decode``): the one message that comes by the thousand a second
 ADSB_ROWS = frozenset({ADSB_ID})
-#: what only the autopilot's own component says (ADS-B comes from a receiver's component, 156, as well)
-AUTOPILOT_ONLY = frozenset({
-    "GLOBAL_POSITION_INT", "COMMAND_ACK", "PARAM_VALUE", "EXTENDED_SYS_STATE", "SYS_STATUS", "ATTITUDE",
-    "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK",
-    "MISSION_CURRENT", "MISSION_ITEM_REACHED",
-})  # fmt: skip
 
 
 async def _cancel(tasks: list[asyncio.Task[None]]) -> None:
@@ -170,6 +165,10 @@ class Daemon:
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
         self.out = Output(self.codec.mav, at_once=not lockstep, stats=self.stats)
+        self.intake = Intake(self.stats, lambda: self.autopilot_system,
+                             lambda msg_id: self.streams.seen(msg_id, self._timer()),
+                             lambda msg, link: self.own.update(msg))  # fmt: skip
+        self._register_handlers()
         self.commander = Commander(self.out, self.own, self.missions, self.frame, timer=self._timer, now=self._now,
                                    stats=self.stats)  # fmt: skip
         self.confirm = self.commander.confirm
@@ -185,7 +184,7 @@ class Daemon:
             poll_s, burst_s = self.pacing.poll_s(self.busy_wait), self.pacing.burst_s
             # the peer is earned by the lock-on's own test (and, locked, by the vehicle's system)
             rule = autopilot_rule(lambda: self.autopilot_system)
-            master = open_link(self.master, self.codec, self._on_message, "master", busy_wait_s=poll_s,
+            master = open_link(self.master, self.codec, self.intake.message, "master", busy_wait_s=poll_s,
                                peer_rule=rule)  # fmt: skip
             link = await stack.enter_async_context(master)
             self.link = self.out.link = link
@@ -398,78 +397,72 @@ class Daemon:
         self.out.flush_free()
 
     # ------------------------------------------------------------------ input
-    def _admitted(self, t: str, system: int, component: int) -> bool:
-        """A message from the autopilot's vehicle, and from its autopilot where only that one's counts."""
-        if self.autopilot_system is None and t != "HEARTBEAT":
-            self.stats["before_autopilot"] += 1
-            return False
-        if self.autopilot_system is not None and system != self.autopilot_system:
-            self.stats["other_system"] += 1
-            return False
-        if t in AUTOPILOT_ONLY and component != M.MAV_COMP_ID_AUTOPILOT1:
-            # another component of the vehicle (a camera, a gimbal, a forged frame): its acknowledgements,
-            # mission replies, parameters and states are not the autopilot's (counted, ignored)
-            name = "own_state" if t == "GLOBAL_POSITION_INT" else t.lower()
-            self.stats[f"{name}_other_component"] += 1
-            return False
-        return True
-
     def _on_adsb_row(self, row: Row, link: Link) -> None:
-        """``_on_message`` of an ADSB_VEHICLE as a ``Row`` (the master link's, by the thousand a second)."""
-        if self._admitted("ADSB_VEHICLE", row[1], row[2]):
+        """An ADSB_VEHICLE as a ``Row`` (the master link's, by the thousand a second): as ``_on_adsb``."""
+        if self.intake.admitted("ADSB_VEHICLE", row[1], row[2]):
             self.streams.seen(ADSB_ID, self._timer())
             self.tracks.add_wire(row[3], self._now(), "autopilot")
             self._want_step()
 
-    def _on_message(self, msg: Any, link: Link) -> None:
-        t = msg.get_type()
-        if not self._admitted(t, msg.get_srcSystem(), msg.get_srcComponent()):
+    def _register_handlers(self) -> None:
+        """The autopilot link's messages, by type, to the part that takes them (the rest: own state)."""
+        reg = self.intake.register
+        reg(("ADSB_VEHICLE",), self._on_adsb)
+        reg(("GLOBAL_POSITION_INT",), self._on_position)
+        reg(("HEARTBEAT",), self._on_heartbeat)
+        reg(("TIMESYNC",), self._on_timesync)
+        reg(MISSION_PROTOCOL, self._on_mission)
+        reg(("COMMAND_ACK",), self._on_ack)
+        reg(("PARAM_VALUE",), self._on_param)
+
+    def _on_adsb(self, msg: Any, link: Link) -> None:
+        self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "autopilot")
+        self._want_step()
+
+    def _on_position(self, msg: Any, link: Link) -> None:
+        verdict = self.clock.observe(msg.time_boot_ms / 1000.0, time.monotonic())
+        if verdict == "implausible":  # its position is as little to be trusted as its time
+            self.stats["own_state_implausible_time"] += 1
             return
-        self.streams.seen(msg.get_msgId(), self._timer())
-        if t == "ADSB_VEHICLE":
-            self.tracks.add(msg, self.clock.t_s if self.clock.valid else 0.0, "autopilot")
-            self._want_step()
-        elif t == "GLOBAL_POSITION_INT":
-            verdict = self.clock.observe(msg.time_boot_ms / 1000.0, time.monotonic())
-            if verdict == "implausible":  # its position is as little to be trusted as its time
-                self.stats["own_state_implausible_time"] += 1
-                return
-            self.own.update(msg)
-            if verdict == "rebooted":
-                self._rebooted()
-            self._want_step()
-        elif t == "HEARTBEAT":
-            if msg.autopilot != M.MAV_AUTOPILOT_INVALID and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
-                self._autopilot_heartbeat(msg)
-        elif t == "TIMESYNC":
-            if isinstance(self.pacing, Lockstep) and msg.tc1 == 0 and msg.get_srcComponent() == 1:
-                self.pacing.t_s = msg.ts1 / 1e9
-                self.step(msg.ts1 / 1e9)
-                link.cork()  # the step's commands and announcements and the answer: one datagram
-                self.out.flush()
-                link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
-                link.uncork()
-        elif t.startswith("MISSION_") and t not in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
-            replies, done = self.missions.handle(msg, self._timer())
-            for r in replies:
+        self.own.update(msg)
+        if verdict == "rebooted":
+            self._rebooted()
+        self._want_step()
+
+    def _on_heartbeat(self, msg: Any, link: Link) -> None:
+        if msg.autopilot != M.MAV_AUTOPILOT_INVALID and msg.get_srcComponent() == M.MAV_COMP_ID_AUTOPILOT1:
+            self._autopilot_heartbeat(msg)
+
+    def _on_timesync(self, msg: Any, link: Link) -> None:
+        if isinstance(self.pacing, Lockstep) and msg.tc1 == 0 and msg.get_srcComponent() == 1:
+            self.pacing.t_s = msg.ts1 / 1e9
+            self.step(msg.ts1 / 1e9)
+            link.cork()  # the step's commands and announcements and the answer: one datagram
+            self.out.flush()
+            link.send(self.codec.mav.timesync_encode(1 + self.stats["steps"], msg.ts1))  # step handled
+            link.uncork()
+
+    def _on_mission(self, msg: Any, link: Link) -> None:
+        replies, done = self.missions.handle(msg, self._timer())
+        for r in replies:
+            self.out.send(r)
+        self._mission_done(done)
+        self.out.flush_free()
+
+    def _on_ack(self, msg: Any, link: Link) -> None:
+        if msg.target_component in (0, COMPONENT):
+            ours, out = self.streams.on_ack(int(msg.command), int(msg.result), self._timer())
+            for r in out:
                 self.out.send(r)
-            self._mission_done(done)
+            if not ours:
+                outcome = self.confirm.on_ack(int(msg.command), int(msg.result), self._timer())
+                self.commander.outcome(outcome, self.engine.phase.value)
             self.out.flush_free()
-        elif t == "COMMAND_ACK":
-            if msg.target_component in (0, COMPONENT):
-                ours, out = self.streams.on_ack(int(msg.command), int(msg.result), self._timer())
-                for r in out:
-                    self.out.send(r)
-                if not ours:
-                    outcome = self.confirm.on_ack(int(msg.command), int(msg.result), self._timer())
-                    self.commander.outcome(outcome, self.engine.phase.value)
-                self.out.flush_free()
-        elif t == "PARAM_VALUE":
-            if self.params.on_value(msg):
-                self._check_limits()
-                self.out.flush_free()
-        else:
-            self.own.update(msg)
+
+    def _on_param(self, msg: Any, link: Link) -> None:
+        if self.params.on_value(msg):
+            self._check_limits()
+            self.out.flush_free()
 
     def _on_traffic(self, msg: Any, link: Link) -> None:
         """The second input (``--traffic``): a detection sensor wired to the companion directly."""
