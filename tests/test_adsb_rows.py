@@ -66,7 +66,7 @@ def datagrams(draw) -> list[bytes]:
 
 def _daemon_and_link(islands, tmp: Path, rows: bool, autopilot: int | None) -> tuple[Daemon, UdpLink, list[bytes]]:
     d = Daemon(islands, "multicopter", parse_endpoint("udpin:127.0.0.1:14999"), log_dir=tmp)
-    d.autopilot_system = autopilot
+    d.session.system = autopilot
     link = UdpLink(parse_endpoint("udpin:127.0.0.1:14998"), d.codec, d.intake.message, "master")
     link.peer = ADDR
     tapped: list[bytes] = []

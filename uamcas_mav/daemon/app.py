@@ -33,19 +33,19 @@ from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import AlertLevel, DepartOnRoute, Manoeuvre, Postpone
 from uamcas_mav.core.phases import Phase
 from uamcas_mav.daemon import hugepages, limits
+from uamcas_mav.daemon.autopilot import AutopilotSession
 from uamcas_mav.daemon.clock import AutopilotClock
 from uamcas_mav.daemon.commander import Commander
 from uamcas_mav.daemon.flight import FlightPhase, FlightPhases, Trigger, judge
 from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.intake import MISSION_PROTOCOL, Intake
-from uamcas_mav.daemon.link_watch import LinkWatch
 from uamcas_mav.daemon.mission_client import MissionClient
 from uamcas_mav.daemon.output import Output
 from uamcas_mav.daemon.pacing import FreeRunning, Lockstep, Pacing
 from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.pauses import GcPauses
-from uamcas_mav.daemon.stacks import StackHandler, handler_for
+from uamcas_mav.daemon.stacks import StackHandler
 from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
 from uamcas_mav.islands import Islands
@@ -54,7 +54,7 @@ from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.peer import SENSOR, autopilot_rule
 from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
-from uamcas_mav.mavlink.signing import Signing, timestamp_of
+from uamcas_mav.mavlink.signing import Signing
 from uamcas_mav.mavlink.udp import UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
 from uamcas_mav.status_file import write_status
@@ -138,11 +138,10 @@ class Daemon:
         self.flight = FlightPhases()
         self.streams = StreamManager(self.codec.mav)
         self.params = ParamReader(self.codec.mav)
-        self.autopilot_system: int | None = None  # locked at the autopilot's first HEARTBEAT
         self.clock = AutopilotClock()
-        self.watch = LinkWatch()
         self.missions = MissionClient(self.codec.mav)
-        self.handler: StackHandler | None = None  # known from the autopilot's first HEARTBEAT
+        decel = islands.configurations[configuration].decel_m_s2
+        self.session = AutopilotSession(self.codec, self.frame, decel, self.streams, self.params, self.missions)
         self.log_dir = log_dir
         self.tlog: TlogWriter | None = None  # opened by run(), as the events file and the MQTT publisher
         self.mqtt: MqttPublisher | None = None
@@ -165,7 +164,7 @@ class Daemon:
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
         self.out = Output(self.codec.mav, at_once=not lockstep, stats=self.stats)
-        self.intake = Intake(self.stats, lambda: self.autopilot_system,
+        self.intake = Intake(self.stats, lambda: self.session.system,
                              lambda msg_id: self.streams.seen(msg_id, self._timer()),
                              lambda msg, link: self.own.update(msg))  # fmt: skip
         self._register_handlers()
@@ -183,7 +182,7 @@ class Daemon:
             # ends a burst (lockstep: the sim's steps, never the wall's)
             poll_s, burst_s = self.pacing.poll_s(self.busy_wait), self.pacing.burst_s
             # the peer is earned by the lock-on's own test (and, locked, by the vehicle's system)
-            rule = autopilot_rule(lambda: self.autopilot_system)
+            rule = autopilot_rule(lambda: self.session.system)
             master = open_link(self.master, self.codec, self.intake.message, "master", busy_wait_s=poll_s,
                                peer_rule=rule)  # fmt: skip
             link = await stack.enter_async_context(master)
@@ -219,6 +218,11 @@ class Daemon:
             stack.push_async_callback(_cancel, tasks)
             await asyncio.Event().wait()
 
+    @property
+    def handler(self) -> StackHandler | None:
+        """The autopilot's flight-stack handler, once locked on (``AutopilotSession``)."""
+        return self.session.handler
+
     def _open_outputs(self, stack: contextlib.ExitStack | AsyncExitStack) -> None:
         log_dir = self.log_dir
         url, vehicle_id, ca_file, password = self._mqtt_options
@@ -244,7 +248,7 @@ class Daemon:
     def status(self) -> dict[str, Any]:
         """For ``--status-file`` (a health check): is it connected, to what, doing what, and what it has
         counted so far (a soak samples it)."""
-        return {"master": str(self.master), "link_up": self.handler is not None and self.watch.up,
+        return {"master": str(self.master), "link_up": self.handler is not None and self.session.watch.up,
                 "autopilot": self.handler.name if self.handler is not None else None,
                 "flight": self.flight.phase.value, "phase": self.engine.phase.value,
                 "mqtt": None if self.mqtt is None else self.mqtt.connected,
@@ -274,7 +278,7 @@ class Daemon:
             "tracks_live": self.engine.tracks.size,
             "outbox_pending": len(self.mqtt.outbox.pending) if self.mqtt else 0,
             "outbox_history": len(self.mqtt.outbox.history) if self.mqtt else 0,
-            "link_losses": self.watch.losses,
+            "link_losses": self.session.watch.losses,
             "tlog": {"frames": self.tlog.frames, **self.tlog.stats} if self.tlog is not None else {},
             "cpu_s": round(time.process_time() - self._cpu0, 3) if self._cpu0 is not None else None,
             "gc": self.gc.report(),
@@ -323,17 +327,17 @@ class Daemon:
             waited = time.monotonic() - started
             if self.handler is None and waited >= NO_AUTOPILOT_SAY_S and (waited >= said_at + WAITING_SAY_S or
                                                                            said_at < 0):  # fmt: skip
-                why = self._why_no_autopilot()  # what it waits for, and what came instead (again if it changed)
+                why = self.session.why_waiting(self.link)  # and what came instead (again if it changed)
                 if why != said_waiting:
                     said_waiting, said_at = why, waited
                     _log.warning("no autopilot HEARTBEAT on %s after %.0f s: waiting for one (%s)", self.master,
                                  waited, why)  # fmt: skip
             self._heartbeat_out()
-            if self.watch.poll(time.monotonic()):
+            if self.session.watch.poll(time.monotonic()):
                 self._link_lost()
             self._check_own_state()
             self.out.flush()
-            if self.watch.up:
+            if self.session.watch.up:
                 self._want_step()
                 self._burst()
 
@@ -358,9 +362,9 @@ class Daemon:
     def _foreign(self, data: bytes, addr: tuple[str, int]) -> None:
         """A datagram from an address that is not the autopilot's, dropped by the link: a HEARTBEAT in it
         that claims the autopilot's ids is an alert (``daemon/impostors.py``), never a takeover."""
-        if self.autopilot_system is None:
+        if self.session.system is None:
             return
-        looked = self.impostors.look(data, addr, time.monotonic(), self.autopilot_system)
+        looked = self.impostors.look(data, addr, time.monotonic(), self.session.system)
         if looked.began_holding:
             _log.warning("impostor HEARTBEATs from more addresses: alerts held (at most %d a minute, "
                          "counted in impostor_alerts_held)", IMPOSTOR_ALERTS_PER_MIN)  # fmt: skip
@@ -371,29 +375,8 @@ class Daemon:
             self.out.publish("alert", self._now(), {"level": "SECURITY", "reason": text, "track": None})
             self.out.flush_free()
 
-    def _why_no_autopilot(self) -> str:
-        if isinstance(self.link, UdpLink) and self.link.peer is None and self.link.gate.refused:
-            gate = self.link.gate  # what arrived, and from where
-            hints = [h for reason, h in (("bad_signature", "is the key the vehicle's?"),
-                                         ("unsigned", "--require-signing: is the vehicle signing?"))
-                     if gate.counts[reason]]  # fmt: skip
-            return gate.summary() + "".join(f"; {h}" for h in hints)
-        v = self.codec.verifier
-        if v is not None and v.counts["bad_signature"]:
-            return f"{v.counts['bad_signature']} frames failed the signature check: is the key the vehicle's?"
-        if v is not None and v.counts["unsigned_dropped"]:
-            return f"{v.counts['unsigned_dropped']} unsigned frames dropped: --require-signing, is the vehicle signing?"
-        return "is the autopilot sending to this address?"
-
     def _heartbeat_out(self) -> None:
-        if self.signing is not None:  # the signature's timestamps follow the wall clock (the protocol's rule)
-            for codec in (self.codec, self.traffic_codec):
-                if codec is not None:
-                    codec.tick(timestamp_of(time.time()))
-        msg = self.codec.mav.heartbeat_encode(
-            M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE
-        )
-        self.out.send(msg)
+        self.out.send(self.session.own_heartbeat(self.traffic_codec, self.signing is not None))
         self.out.flush_free()
 
     # ------------------------------------------------------------------ input
@@ -484,43 +467,32 @@ class Daemon:
         return self.pacing.clock()
 
     def _autopilot_heartbeat(self, msg: Any) -> None:
-        if self.autopilot_system is not None and msg.get_srcSystem() != self.autopilot_system:
+        heard = self.session.heard(msg, self._timer())
+        if heard.other_system:
             self.stats["other_autopilot"] += 1
             return
-        outage = self.watch.heard(self._timer())
-        if self.handler is None:
-            self._lock_autopilot(msg)
-        if outage is not None:
-            self._link_restored(outage)
-        if int(msg.custom_mode) != self.own.mode and self.handler is not None:
-            self.out.event(self._now(), self.engine.phase.value, f"mode {self.handler.mode_name(int(msg.custom_mode))}",
-                        None, "armed" if msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED else "disarmed")  # fmt: skip
+        handler = self.handler
+        assert handler is not None
+        if heard.locked:  # the first: ask for what the daemon needs
+            self.commander.attach(handler)
+            _log.info("autopilot: %s (system %d, MAV_TYPE %d)", handler.name, self.session.system, msg.type)
+            self.out.event(self._now(), self.engine.phase.value, f"autopilot {handler.name}", None)
+            for r in self.session.requests(self._timer(), params=True):
+                self.out.send(r)
+            self.out.flush_free()
+        if heard.outage_s is not None:
+            self._link_restored(heard.outage_s)
+        if int(msg.custom_mode) != self.own.mode:
+            self.out.event(self._now(), self.engine.phase.value, f"mode {handler.mode_name(int(msg.custom_mode))}",
+                           None, "armed" if msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED else "disarmed")  # fmt: skip
         self.own.update(msg)
         if self.flight.in_charge:
             handover = self.commander.observe(int(msg.custom_mode), not self.own.on_ground)
             if handover is not None:
                 self._handover(handover.commanding, handover.reason)
 
-    def _lock_autopilot(self, msg: Any) -> None:
-        """The first autopilot HEARTBEAT: its system id is the vehicle's; ask for what the daemon needs."""
-        self.autopilot_system = sysid = msg.get_srcSystem()
-        target = (sysid, msg.get_srcComponent())
-        self.codec.mav.srcSystem = sysid  # the companion is a component of the vehicle's system
-        self.handler = handler_for(
-            msg, self.codec.mav, self.frame, self.islands.configurations[self.configuration].decel_m_s2
-        )
-        self.commander.attach(self.handler)
-        self.streams.target = self.params.target = self.missions.target = target
-        self.streams.unwanted = self.handler.unwanted_streams
-        _log.info("autopilot: %s (system %d, MAV_TYPE %d)", self.handler.name, sysid, msg.type)
-        self.out.event(self._now(), self.engine.phase.value, f"autopilot {self.handler.name}", None)
-        self._request_streams()
-        for r in self.params.read(limits.names(self.handler.limits), self._timer()):
-            self.out.send(r)
-        self.out.flush_free()
-
     def _request_streams(self) -> None:
-        for r in self.streams.start(self._timer()):
+        for r in self.session.requests(self._timer(), params=False):
             self.out.send(r)
 
     def _want_step(self) -> None:
@@ -538,7 +510,7 @@ class Daemon:
     # ------------------------------------------------------------------ link events
     def _link_lost(self) -> None:
         self.stats["link_lost"] += 1
-        _log.warning("link lost: no autopilot heartbeat for %.0f s", self.watch.timeout_s)
+        _log.warning("link lost: no autopilot heartbeat for %.0f s", self.session.watch.timeout_s)
         if self.link is not None:
             self.link.release_peer()  # udpin: earned again by the same test (a rebooted autopilot's new port)
         self.out.event(self._now(), self.engine.phase.value, "link lost", None, "no autopilot heartbeat for 3 s")
@@ -596,7 +568,7 @@ class Daemon:
             self.out.send(r)
         self._check_limits()  # once, when every parameter has been answered or given up
         if self.pacing.housekeeping_in_step:
-            if self.watch.poll(self._timer()):
+            if self.session.watch.poll(self._timer()):
                 self._link_lost()
             self._check_own_state()
         batch = self.tracks.take()
@@ -735,7 +707,7 @@ class Daemon:
         age = self.streams.age_s(OWN_STATE, now)
         if age is None and self.streams.started_s is not None:
             age = now - self.streams.started_s  # asked for, never came
-        degraded = self.watch.up and age is not None and age > OWN_STATE_TIMEOUT_S
+        degraded = self.session.watch.up and age is not None and age > OWN_STATE_TIMEOUT_S
         if degraded != self._degraded:
             self._degraded = degraded
             text = "degraded: no own state for 3 s" if degraded else "own state restored"
