@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import json
 import logging
 import math
@@ -32,11 +31,12 @@ from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
 from uamcas_mav.core.outputs import AlertLevel, DepartOnRoute, Manoeuvre, Postpone
 from uamcas_mav.core.phases import Phase
-from uamcas_mav.daemon import hugepages, limits
+from uamcas_mav.daemon import health, hugepages
 from uamcas_mav.daemon.autopilot import AutopilotSession
 from uamcas_mav.daemon.clock import AutopilotClock
 from uamcas_mav.daemon.commander import Commander
 from uamcas_mav.daemon.flight import FlightPhase, FlightPhases, Trigger, judge
+from uamcas_mav.daemon.health import Health
 from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
 from uamcas_mav.daemon.intake import MISSION_PROTOCOL, Intake
@@ -46,7 +46,7 @@ from uamcas_mav.daemon.pacing import FreeRunning, Lockstep, Pacing
 from uamcas_mav.daemon.params import ParamReader
 from uamcas_mav.daemon.pauses import GcPauses
 from uamcas_mav.daemon.stacks import StackHandler
-from uamcas_mav.daemon.streams import OWN_STATE, StreamManager
+from uamcas_mav.daemon.streams import StreamManager
 from uamcas_mav.daemon.tlog import TlogWriter
 from uamcas_mav.islands import Islands
 from uamcas_mav.mavlink.codec import Codec, Row
@@ -73,7 +73,6 @@ SEVERITY = {
 #: The engine's phases whose judgement reads the course to the rejoin point (clear of conflict, judged
 #: from the resumed flight: AirborneEngine._threat_after_resume)
 RESUME_JUDGED = (Phase.TACTICAL, Phase.RECOVERING)
-OWN_STATE_TIMEOUT_S = 3.0  # no GLOBAL_POSITION_INT for this long: the CAS is degraded, and says so
 NO_AUTOPILOT_SAY_S = 3.0  # free-running: no autopilot HEARTBEAT this long after start, and the daemon says so
 WAITING_SAY_S = 30.0  # and again this often while it waits, when what came instead has changed
 F = FlightPhase
@@ -147,13 +146,10 @@ class Daemon:
         self.mqtt: MqttPublisher | None = None
         self._mqtt_options = (mqtt_url, vehicle_id, mqtt_ca, mqtt_password)
         self.link: Link | None = None
-        self._cpu0: float | None = None  # process CPU time when the link opened
+        self.cpu0: float | None = None  # process CPU time when the link opened
         self.traffic_link: Link | None = None
         self.traffic_codec: Codec | None = None
         self.impostors = ImpostorGuard()
-        self._limits_checked = False
-        self._degraded = False
-        self._streams_live: dict[str, bool] = {}
         self._mission_total: int | None = None  # MISSION_CURRENT.total as last seen (a change: new mission)
         self._mission_id = 0
         self._said_not_mission = False
@@ -171,6 +167,7 @@ class Daemon:
         self.commander = Commander(self.out, self.own, self.missions, self.frame, timer=self._timer, now=self._now,
                                    stats=self.stats)  # fmt: skip
         self.confirm = self.commander.confirm
+        self.health = Health(self.out, self.streams, self.params, islands.configurations[configuration])
 
     # ------------------------------------------------------------------ run
     async def run(self) -> None:
@@ -204,7 +201,7 @@ class Daemon:
                 if isinstance(traffic, UdpLink):
                     traffic.burst_s = burst_s
                     traffic.take_rows(ADSB_ROWS, self._on_traffic_row)
-            self._cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
+            self.cpu0 = time.process_time()  # the CPU it takes to run, start-up and imports aside
             self.gc.install()
             pacing = self.pacing.name
             polling = f", busy-waiting {poll_s * 1000:.0f} ms after each datagram" if poll_s else ""
@@ -246,60 +243,10 @@ class Daemon:
             (self.log_dir / "stats.json").write_text(json.dumps(stats, indent=1, sort_keys=True) + "\n")
 
     def status(self) -> dict[str, Any]:
-        """For ``--status-file`` (a health check): is it connected, to what, doing what, and what it has
-        counted so far (a soak samples it)."""
-        return {"master": str(self.master), "link_up": self.handler is not None and self.session.watch.up,
-                "autopilot": self.handler.name if self.handler is not None else None,
-                "flight": self.flight.phase.value, "phase": self.engine.phase.value,
-                "mqtt": None if self.mqtt is None else self.mqtt.connected,
-                "counters": self.counters()}  # fmt: skip
+        return health.status(self)
 
     def counters(self) -> dict[str, Any]:
-        """Everything the daemon counted: what it did, and every input it dropped and why."""
-        link = self.link
-        return {
-            "daemon": {**self.stats, **self.impostors.stats},
-            "track_inputs": dict(self.engine.tracks.drops),
-            "adsb": dict(self.tracks.stats),
-            "own_state_rejected": self.own.rejected,
-            "codec": dict(self.codec.errors),
-            "signing": self._signing_counts(),
-            "link": dict(link.stats) if link is not None else {},
-            "peer": self._peer_counts(),
-            "traffic_link": dict(self.traffic_link.stats) if self.traffic_link is not None else {},
-            "streams": self.streams.report(self._timer()),
-            "stream_requests": dict(self.streams.stats),
-            "params": {"values": self.params.values, "absent": sorted(self.params.absent)},
-            "flight_phase": self.flight.phase.value,
-            "flights": self.flight.flights,
-            "commands": dict(self.confirm.stats),
-            "mission": dict(self.missions.stats),
-            "mqtt": {**self.mqtt.stats, **self.mqtt.outbox.stats} if self.mqtt else {},
-            "tracks_live": self.engine.tracks.size,
-            "outbox_pending": len(self.mqtt.outbox.pending) if self.mqtt else 0,
-            "outbox_history": len(self.mqtt.outbox.history) if self.mqtt else 0,
-            "link_losses": self.session.watch.losses,
-            "tlog": {"frames": self.tlog.frames, **self.tlog.stats} if self.tlog is not None else {},
-            "cpu_s": round(time.process_time() - self._cpu0, 3) if self._cpu0 is not None else None,
-            "gc": self.gc.report(),
-        }
-
-    def _peer_counts(self) -> dict[str, Any]:
-        """udpin links: who is the peer, and what was refused before it was earned, by reason and address."""
-        out = {}
-        for name, link in (("master", self.link), ("traffic", self.traffic_link)):
-            if isinstance(link, UdpLink) and link.endpoint.kind == "udpin":
-                g = link.gate
-                first = list(g.by_address.items())[:16]
-                out[name] = {"peer": None if link.peer is None else f"{link.peer[0]}:{link.peer[1]}",
-                             "refused": dict(g.counts), "addresses": g.addresses_seen,
-                             "by_address": {f"{a[0]}:{a[1]}": dict(c) for a, c in first}}  # fmt: skip
-        return out
-
-    def _signing_counts(self) -> dict[str, Any]:
-        """Frames taken and dropped by the signature check, per link (empty without a key)."""
-        codecs = {"master": self.codec, "traffic": self.traffic_codec}
-        return {k: dict(c.verifier.counts) for k, c in codecs.items() if c is not None and c.verifier is not None}
+        return health.counters(self)
 
     async def _housekeeping(self) -> None:
         """Free-running, 1 Hz on the monotonic clock: own heartbeat, link watch, steps without input.
@@ -701,39 +648,11 @@ class Daemon:
     # ------------------------------------------------------------------ health
     def _check_own_state(self) -> None:
         """No own state for OWN_STATE_TIMEOUT_S: the CAS cannot judge anything, and says so (never silent)."""
-        if self.handler is None:
-            return
-        now = self._timer()
-        age = self.streams.age_s(OWN_STATE, now)
-        if age is None and self.streams.started_s is not None:
-            age = now - self.streams.started_s  # asked for, never came
-        degraded = self.session.watch.up and age is not None and age > OWN_STATE_TIMEOUT_S
-        if degraded != self._degraded:
-            self._degraded = degraded
-            text = "degraded: no own state for 3 s" if degraded else "own state restored"
-            self.out.event(self._now(), self.engine.phase.value, text, None, "GLOBAL_POSITION_INT")
-            self.out.statustext(M.MAV_SEVERITY_ERROR if degraded else M.MAV_SEVERITY_NOTICE, f"UAM-CAS {text}")
-            if degraded:
-                self.out.publish("alert", self._now(), {"level": "DEGRADED", "reason": text, "track": None})
-        live = self.streams.live(now)
-        if live != self._streams_live:
-            self._streams_live = live
-            _log.info("streams live: %s", ", ".join(k for k, v in live.items() if v) or "none")
-            self.out.publish("streams", self._now(), {"live": live, "own_state": "degraded" if degraded else "ok"})
+        if self.handler is not None:
+            self.health.own_state(self._timer(), self._now(), self.engine.phase.value, self.session.watch.up)
 
     def _check_limits(self) -> None:
-        if self._limits_checked or self.handler is None or not self.params.done:
-            return
-        self._limits_checked = True
-        config = self.islands.configurations[self.configuration]
-        findings = limits.check(self.handler.limits, self.params.values, config)
-        for f in findings:
-            self.out.event(self._now(), self.engine.phase.value, "vehicle limit", None, f.describe(), short=f.short)
-            sign = "<" if f.short else ">"
-            what = f.quantity.removesuffix("_m_s")
-            self.out.statustext(M.MAV_SEVERITY_WARNING,
-                             f"UAM-CAS: {what} {f.stack_value:.1f}{sign}{f.assumed:.1f} m/s {f.param}")  # fmt: skip
-        self.out.publish("limits", self._now(), {"findings": [dataclasses.asdict(f) for f in findings]})
+        self.health.vehicle_limits(self.handler, self._now(), self.engine.phase.value)
 
     def _ground(self, decision: Manoeuvre, now_s: float) -> None:
         extra = (
