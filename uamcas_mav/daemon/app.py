@@ -29,13 +29,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
-from uamcas_mav.core.outputs import AlertLevel, DepartOnRoute, Manoeuvre, Postpone
+from uamcas_mav.core.outputs import AlertLevel
 from uamcas_mav.core.phases import Phase
 from uamcas_mav.daemon import health, hugepages
 from uamcas_mav.daemon.autopilot import AutopilotSession
 from uamcas_mav.daemon.clock import AutopilotClock
 from uamcas_mav.daemon.commander import Commander
-from uamcas_mav.daemon.flight import FlightPhase, FlightPhases, Trigger, judge
+from uamcas_mav.daemon.flight import FlightPhase, Trigger
+from uamcas_mav.daemon.flights import Flights
 from uamcas_mav.daemon.health import Health
 from uamcas_mav.daemon.impostors import IMPOSTOR_ALERTS_PER_MIN, ImpostorGuard
 from uamcas_mav.daemon.inputs import OwnTracker, TrackCollector
@@ -53,7 +54,6 @@ from uamcas_mav.mavlink.codec import Codec, Row
 from uamcas_mav.mavlink.endpoint import Endpoint
 from uamcas_mav.mavlink.link import Link, open_link
 from uamcas_mav.mavlink.peer import SENSOR, autopilot_rule
-from uamcas_mav.mavlink.route_mission import route_mission, stack_mission
 from uamcas_mav.mavlink.signing import Signing
 from uamcas_mav.mavlink.udp import UdpLink
 from uamcas_mav.mqtt.publisher import MqttPublisher
@@ -129,12 +129,10 @@ class Daemon:
         self.traffic_endpoint = traffic
         self.pacing: Pacing = Lockstep() if lockstep else FreeRunning()
         self.engine = AirborneEngine(islands, configuration, sensor_range_m=sensor_range_m)
-        self.departure = DepartureCheck(islands, departure_s, routes) if departure_s is not None else None
         ground = [(x, y, v.elevation_amsl_m - geo.frame.origin_alt_amsl_m)
                   for (x, y), v in zip(geo.vertiport_xy_m, geo.vertiports.values(), strict=True)]  # fmt: skip
         self.own = OwnTracker(geo.frame, vertiports_m=np.array(ground))
         self.tracks = TrackCollector(geo.frame)
-        self.flight = FlightPhases()
         self.streams = StreamManager(self.codec.mav)
         self.params = ParamReader(self.codec.mav)
         self.clock = AutopilotClock()
@@ -150,10 +148,6 @@ class Daemon:
         self.traffic_link: Link | None = None
         self.traffic_codec: Codec | None = None
         self.impostors = ImpostorGuard()
-        self._mission_total: int | None = None  # MISSION_CURRENT.total as last seen (a change: new mission)
-        self._mission_id = 0
-        self._said_not_mission = False
-        self._mission_started = False
         self._last_heartbeat_s = -math.inf
         self._last_state_s = -math.inf
         self._step_pending = False
@@ -167,6 +161,11 @@ class Daemon:
         self.commander = Commander(self.out, self.own, self.missions, self.frame, timer=self._timer, now=self._now,
                                    stats=self.stats)  # fmt: skip
         self.confirm = self.commander.confirm
+        departure = DepartureCheck(islands, departure_s, routes) if departure_s is not None else None
+        self.flights = Flights(self.out, self.own, self.missions, geo, departure, timer=self._timer, now=self._now,
+                               phase=lambda: self.engine.phase.value, handler=lambda: self.handler,
+                               on_new_flight=self._new_flight)  # fmt: skip
+        self.flight = self.flights.phases
         self.health = Health(self.out, self.streams, self.params, islands.configurations[configuration])
 
     # ------------------------------------------------------------------ run
@@ -206,7 +205,7 @@ class Daemon:
             pacing = self.pacing.name
             polling = f", busy-waiting {poll_s * 1000:.0f} ms after each datagram" if poll_s else ""
             _log.info("%s %s (%s%s)", LISTENING, self.master, pacing, polling)
-            if self.departure is None:
+            if self.flights.departure is None:
                 _log.info("no departure set: a flight started in the mission mode is acquired at take-off; "
                           "pass --depart-at S for the daemon to start one")  # fmt: skip
             tasks = [asyncio.create_task(self._housekeeping(), name="housekeeping")]
@@ -376,7 +375,8 @@ class Daemon:
         replies, done = self.missions.handle(msg, self._timer())
         for r in replies:
             self.out.send(r)
-        self._mission_done(done)
+        if self.flights.mission_done(done):
+            self.commander.route_uploaded()
         self.out.flush_free()
 
     def _on_ack(self, msg: Any, link: Link) -> None:
@@ -480,10 +480,15 @@ class Daemon:
         self.stats["autopilot_reboots"] += 1
         self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
         self.confirm.cancel()
-        self._flight_on(T.REBOOTED, "autopilot rebooted")
+        self.flights.fire(T.REBOOTED, "autopilot rebooted")
         self.out.event(self._now(), "clear", "autopilot rebooted", None, "engine restarted on the new clock")
         self.out.publish("link", self._now(), {"event": "reboot", "outage_s": None})
         self._request_streams()
+
+    def _new_flight(self) -> None:
+        """A flight acquired at take-off (``Flights``): the engine and the authority afresh."""
+        self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
+        self.commander.new_flight()
 
     def _handover(self, commanding: bool, reason: str) -> None:
         now = self._now()
@@ -519,16 +524,18 @@ class Daemon:
                 self._link_lost()
             self._check_own_state()
         batch = self.tracks.take()
-        if self.flight.phase is F.WAITING and not self._acquire(now_s):
+        if self.flight.phase is F.WAITING and not self.flights.acquire(now_s):
             return
         self.commander.step_begins()
         if self.engine.phase in RESUME_JUDGED:
             self.commander.update_resume_course()
-        self._flight_edges(now_s)
-        if self.flight.phase is F.DEPARTURE and self.departure is not None and not self.departure.done:
-            decision = self.departure.step(now_s, batch)
+        if self.flights.edges(now_s) is T.TOUCHED_DOWN:
+            self.confirm.cancel()
+        departure = self.flights.departure
+        if self.flight.phase is F.DEPARTURE and departure is not None and not departure.done:
+            decision = departure.step(now_s, batch)
             if decision is not None:
-                self._ground(decision.decision, now_s)
+                self.flights.ground(decision.decision, now_s)
             return
         self.commander.start_when_ready(now_s)
         own = self.own.state()
@@ -550,101 +557,6 @@ class Daemon:
         self._periodic(now_s, result)
 
     # ------------------------------------------------------------------ flights
-    def _flight_on(self, trigger: Trigger, reason: str) -> None:
-        """The flight-phase change a trigger makes (``daemon/flight.py``'s EVENTS), said; none, nothing."""
-        ch = self.flight.fire(trigger, reason)
-        if ch is None:
-            return
-        label = f"flight {ch.source.value} -> {ch.target.value}"
-        self.out.event(self._now(), self.engine.phase.value, label, None, reason)
-        change = {"from": ch.source.value, "to": ch.target.value, "reason": reason}
-        self.out.publish("flight_phase", self._now(), change)
-
-    def _judge_flight(self) -> Trigger | None:
-        """The flight trigger of what the vehicle reports now (``daemon/flight.py``'s ``judge``)."""
-        handler = self.handler
-        return judge(self.flight.phase, own_state=handler is not None and math.isfinite(self.own.z_m),
-                     on_ground=self.own.on_ground, in_mission=handler is not None and self.own.mode == handler.auto,
-                     departure_to_run=self.departure is not None and not self._mission_started)  # fmt: skip
-
-    def _acquire(self, now_s: float) -> bool:
-        """Judge the first full own state: already flying, a departure of the daemon's own, or watching."""
-        trigger = self._judge_flight()
-        if trigger is None:
-            return False
-        assert self.handler is not None
-        if trigger is T.FOUND_FLYING:
-            self.departure = None
-            self._mission_started = True
-            self._flight_on(trigger, "found flying")
-            self.out.event(
-                now_s,
-                self.engine.phase.value,
-                "re-acquired in flight",
-                None,
-                f"mode {self.handler.mode_name(self.own.mode)}, altitude {self.own.z_m:.0f} m above V1",
-            )
-            self.out.statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: started in flight, reading the mission")
-            self._download_mission()
-        elif trigger is T.DEPARTURE_TO_RUN:
-            assert self.departure is not None
-            self._flight_on(trigger, f"departure check at t={self.departure.next_check_s or 0:.0f} s")
-        else:
-            auto = self.handler.mode_name(self.handler.auto)
-            self._watch(trigger, f"no departure of its own: a flight started in {auto} is acquired at take-off "
-                                 "(--depart-at S: the daemon starts one)")  # fmt: skip
-        return True
-
-    def _watch(self, trigger: Trigger, reason: str) -> None:
-        self._flight_on(trigger, reason)
-        self.out.statustext(M.MAV_SEVERITY_INFO, "UAM-CAS: watching for a flight in the mission mode")
-
-    def _download_mission(self) -> None:
-        for r in self.missions.download(self._timer()):
-            self.out.send(r)
-
-    def _flight_edges(self, now_s: float) -> None:
-        """Take-off and touch-down, by the one airborne judgement (``OwnTracker.on_ground``)."""
-        assert self.handler is not None
-        phase, trigger = self.flight.phase, self._judge_flight()
-        if trigger is T.TOOK_OFF:
-            self._flight_on(trigger, "took off on the cleared route")
-        elif trigger in (T.OUTSIDE_MISSION, T.MISSION_TAKE_OFF):
-            if trigger is T.OUTSIDE_MISSION:
-                if not self._said_not_mission:
-                    self._said_not_mission = True
-                    self.out.event(now_s, self.engine.phase.value, "not acquired", None,
-                                f"airborne in {self.handler.mode_name(self.own.mode)}, not the mission")  # fmt: skip
-                return
-            # a new flight
-            self.engine = AirborneEngine(self.islands, self.configuration, sensor_range_m=self.sensor_range_m)
-            self.commander.new_flight()
-            self._said_not_mission = False
-            self._flight_on(trigger, "flight acquired")
-            mode = self.handler.mode_name(self.own.mode)
-            self.out.event(now_s, self.engine.phase.value, "flight acquired", None, f"airborne in {mode}")
-            self.out.statustext(M.MAV_SEVERITY_NOTICE, "UAM-CAS: flight acquired, reading the mission")
-            self._download_mission()
-        elif trigger is T.TOUCHED_DOWN:
-            self._flight_on(trigger, "touched down" if self.own.armed else "landed and disarmed")
-            self.departure = None
-            self.confirm.cancel()
-        if phase is not F.WAITING:
-            self._mission_changes(now_s)
-
-    def _mission_changes(self, now_s: float) -> None:
-        """A mission replaced by the GCS (MISSION_CURRENT's total or mission_id changes): read it again."""
-        total, mid = self.own.mission_total, self.own.mission_id
-        if total is None and not mid:
-            return
-        changed = (self._mission_total is not None and total != self._mission_total) or (
-            self._mission_id and mid != self._mission_id
-        )
-        self._mission_total, self._mission_id = total, mid
-        if changed and self.missions.state not in ("uploading", "downloading"):
-            self.out.event(now_s, self.engine.phase.value, "mission changed", None, f"{total} items: reading it again")
-            self._download_mission()
-
     # ------------------------------------------------------------------ health
     def _check_own_state(self) -> None:
         """No own state for OWN_STATE_TIMEOUT_S: the CAS cannot judge anything, and says so (never silent)."""
@@ -653,44 +565,6 @@ class Daemon:
 
     def _check_limits(self) -> None:
         self.health.vehicle_limits(self.handler, self._now(), self.engine.phase.value)
-
-    def _ground(self, decision: Manoeuvre, now_s: float) -> None:
-        extra = (
-            {"route": decision.route, "ground_delay_s": decision.ground_delay_s}
-            if isinstance(decision, DepartOnRoute)
-            else {}
-        )
-        self.out.event(now_s, "ground", decision.describe(), decision.track_id, decision.reason, **extra)
-        self.out.statustext(M.MAV_SEVERITY_NOTICE, f"UAM-CAS: {decision.describe()}")
-        self.out.publish(
-            "departure",
-            now_s,
-            {"decision": decision.describe(), "reason": decision.reason, "route": extra.get("route"),
-             "ground_delay_s": extra.get("ground_delay_s")},
-        )  # fmt: skip
-        if isinstance(decision, DepartOnRoute):
-            assert self.handler is not None
-            items = stack_mission(route_mission(self.islands.geography, decision.route), self.handler.convention)
-            for r in self.missions.upload(items, self._timer()):
-                self.out.send(r)
-        elif isinstance(decision, Postpone):
-            self.out.statustext(M.MAV_SEVERITY_WARNING, "UAM-CAS: flight postponed, activity has not cleared")
-            self._watch(T.POSTPONED, "flight postponed")
-
-    def _mission_done(self, done: str | None) -> None:
-        if done == "uploaded" and not self._mission_started and self.handler is not None:
-            self._mission_started = True
-            self._mission_total = None  # our own upload: the next MISSION_CURRENT is the new baseline
-            self.commander.route_uploaded()
-        elif done == "refused":
-            why = ", ".join(k for k in self.missions.stats if k.startswith("upload_ack_"))
-            self.out.event(self._now(), "ground", "mission upload refused", None, why, status="failed")
-            self.out.statustext(M.MAV_SEVERITY_CRITICAL, "UAM-CAS: mission upload refused by the autopilot")
-            self.out.publish("alert", self._now(), {"level": "CRITICAL", "reason": f"mission upload refused ({why})",
-                                                 "track": None})  # fmt: skip
-        elif done == "downloaded":
-            items = f"{len(self.missions.items)} items"
-            self.out.event(self._now(), self.engine.phase.value, "mission read", None, items)
 
     def _report_phases(self, result: StepResult) -> None:
         for ch in result.phase_changes:
