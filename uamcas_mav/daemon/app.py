@@ -29,7 +29,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uamcas_mav.core.airborne import AirborneEngine, StepResult
 from uamcas_mav.core.ground import DepartureCheck
-from uamcas_mav.core.outputs import AlertLevel
 from uamcas_mav.core.phases import Phase
 from uamcas_mav.daemon import health, hugepages
 from uamcas_mav.daemon.autopilot import AutopilotSession
@@ -63,13 +62,6 @@ M = mavlink
 COMPONENT = M.MAV_COMP_ID_OBSTACLE_AVOIDANCE
 MASTER_LINK_ID, TRAFFIC_LINK_ID = 0, 1  # the signature's link ids of the daemon's two links
 _log = logging.getLogger("uamcas.daemon")
-SEVERITY = {
-    AlertLevel.INFO: M.MAV_SEVERITY_INFO,
-    AlertLevel.CAUTION: M.MAV_SEVERITY_WARNING,
-    AlertLevel.WARNING: M.MAV_SEVERITY_CRITICAL,
-    AlertLevel.COLLISION: M.MAV_SEVERITY_EMERGENCY,
-    AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
-}
 #: The engine's phases whose judgement reads the course to the rejoin point (clear of conflict, judged
 #: from the resumed flight: AirborneEngine._threat_after_resume)
 RESUME_JUDGED = (Phase.TACTICAL, Phase.RECOVERING)
@@ -149,7 +141,6 @@ class Daemon:
         self.traffic_codec: Codec | None = None
         self.impostors = ImpostorGuard()
         self._last_heartbeat_s = -math.inf
-        self._last_state_s = -math.inf
         self._step_pending = False
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
@@ -547,12 +538,14 @@ class Daemon:
         for m in commanded:  # the commands first: they are what is urgent
             self.commander.command(m, now_s)
         self.out.flush_free()  # free-running: they leave now, before anything is logged or announced
-        self._report_phases(result)
+        self.out.phase_changes(result.phase_changes)
         for m in result.manoeuvres:
             if m not in commanded:
                 # what is only recorded: Continue, or advice while not in command
                 self.commander.fly(m, now_s, self.engine.phase.value, self.flight.phase.value, in_charge)
-        self._announce(result, now_s)
+        self.out.alerts(result.alerts)  # the step's alerts (STATUSTEXT, MQTT) and COLLISION reports
+        moving = self.confirm.busy or result.phase.value not in ("detect", "clear")
+        self.out.collisions(self.engine.threats(), now_s, moving)
         self.commander.divert_landing(now_s)
         self._periodic(now_s, result)
 
@@ -566,37 +559,9 @@ class Daemon:
     def _check_limits(self) -> None:
         self.health.vehicle_limits(self.handler, self._now(), self.engine.phase.value)
 
-    def _report_phases(self, result: StepResult) -> None:
-        for ch in result.phase_changes:
-            self.out.event(
-                ch.t_s, ch.target.value, f"phase {ch.source.value} -> {ch.target.value}", ch.track_id, ch.reason
-            )
-            self.out.publish(
-                "phase", ch.t_s, {"from": ch.source.value, "to": ch.target.value, "reason": ch.reason,
-                                  "track": ch.track_id},
-            )  # fmt: skip
-
-    def _announce(self, result: StepResult, now_s: float) -> None:
-        """The step's alerts (STATUSTEXT, MQTT) and COLLISION reports."""
-        for a in result.alerts:
-            self.out.statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}")
-            self.out.publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
-        moving = self.confirm.busy or result.phase.value not in ("detect", "clear")
-        self.out.collisions(self.engine.threats(), now_s, moving)
-
     def _periodic(self, now_s: float, result: StepResult) -> None:
         assert self.handler is not None
         self.commander.setpoints(now_s, self.flight.in_charge)
-        if self.mqtt is not None and now_s - self._last_state_s >= 1.0:
-            self._last_state_s = now_s
-            o = self.own
-            lat, lon, alt = self.frame.point_to_geodetic(o.x_m, o.y_m, o.z_m)
-            self.out.publish(
-                "state", now_s, {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "ve_m_s": o.ve, "vn_m_s": o.vn,
-                                 "vu_m_s": o.vu, "mode": self.handler.mode_name(o.mode), "armed": o.armed,
-                                 "landed": o.on_ground, "phase": result.phase.value, "mission_seq": o.mission_seq},
-            )  # fmt: skip
-            self.out.publish(
-                "tracks", now_s, {"live": result.live_tracks, "driving": result.driving_track,
-                                  "threats": {str(k): v[0] for k, v in self.engine.threats().items()}},
-            )  # fmt: skip
+        if self.out.state_due(now_s):
+            mode = self.handler.mode_name(self.own.mode)
+            self.out.state(now_s, result, self.own, self.frame, mode, self.engine.threats())

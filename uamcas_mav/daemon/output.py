@@ -10,10 +10,16 @@ import json
 import logging
 import math
 from collections import Counter
+from collections.abc import Iterable
 from typing import IO, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from uamcas_mav.core.airborne import StepResult
+from uamcas_mav.core.outputs import Alert, AlertLevel
+from uamcas_mav.core.phases import PhaseChange
+from uamcas_mav.daemon.inputs import OwnTracker
+from uamcas_mav.geo.frame import Frame
 from uamcas_mav.islands.configurations import WARNING
 from uamcas_mav.mavlink.link import Link
 from uamcas_mav.mavlink.statustext import statustext_chunks
@@ -21,6 +27,13 @@ from uamcas_mav.mqtt.publisher import MqttPublisher
 
 M = mavlink
 _log = logging.getLogger("uamcas.daemon")
+SEVERITY = {
+    AlertLevel.INFO: M.MAV_SEVERITY_INFO,
+    AlertLevel.CAUTION: M.MAV_SEVERITY_WARNING,
+    AlertLevel.WARNING: M.MAV_SEVERITY_CRITICAL,
+    AlertLevel.COLLISION: M.MAV_SEVERITY_EMERGENCY,
+    AlertLevel.DEGRADED: M.MAV_SEVERITY_ERROR,
+}
 
 
 class Output:
@@ -34,6 +47,7 @@ class Output:
         self.mqtt: MqttPublisher | None = None
         self._text_id = 0  # the last long STATUSTEXT's id (its chunks share it)
         self._last_collision_report: dict[int, float] = {}
+        self._last_state_s = -math.inf
 
     def send(self, msg: Any) -> None:
         """Queue a message. Lockstep: the queue goes out before the TIMESYNC answer (sending from a
@@ -84,3 +98,36 @@ class Output:
             action = M.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY if moving else M.MAV_COLLISION_ACTION_REPORT
             self.send(self.mav.collision_encode(M.MAV_COLLISION_SRC_ADSB, tid, action, threat, 0.0, vertical_m,
                                                 horizontal_m))  # fmt: skip
+
+    def phase_changes(self, changes: Iterable[PhaseChange]) -> None:
+        """The engine's phase changes: an event and an MQTT ``phase`` each."""
+        for ch in changes:
+            self.event(ch.t_s, ch.target.value, f"phase {ch.source.value} -> {ch.target.value}", ch.track_id, ch.reason)
+            self.publish(
+                "phase", ch.t_s, {"from": ch.source.value, "to": ch.target.value, "reason": ch.reason,
+                                  "track": ch.track_id},
+            )  # fmt: skip
+
+    def alerts(self, alerts: Iterable[Alert]) -> None:
+        """The engine's alerts: a STATUSTEXT at their severity and an MQTT ``alert`` each."""
+        for a in alerts:
+            self.statustext(SEVERITY[a.level], f"UAM-CAS {a.level.name}: {a.reason}")
+            self.publish("alert", a.t_s, {"level": a.level.name, "reason": a.reason, "track": a.track_id})
+
+    def state_due(self, now_s: float) -> bool:
+        return self.mqtt is not None and now_s - self._last_state_s >= 1.0
+
+    def state(self, now_s: float, result: StepResult, o: OwnTracker, frame: Frame, mode: str,
+              threats: dict[int, tuple[int, float, float]]) -> None:  # fmt: skip
+        """MQTT ``state`` and ``tracks`` (``state_due``: at 1 Hz, with a broker)."""
+        self._last_state_s = now_s
+        lat, lon, alt = frame.point_to_geodetic(o.x_m, o.y_m, o.z_m)
+        self.publish(
+            "state", now_s, {"lat_deg": lat, "lon_deg": lon, "alt_amsl_m": alt, "ve_m_s": o.ve, "vn_m_s": o.vn,
+                             "vu_m_s": o.vu, "mode": mode, "armed": o.armed, "landed": o.on_ground,
+                             "phase": result.phase.value, "mission_seq": o.mission_seq},
+        )  # fmt: skip
+        self.publish(
+            "tracks", now_s, {"live": result.live_tracks, "driving": result.driving_track,
+                              "threats": {str(k): v[0] for k, v in threats.items()}},
+        )  # fmt: skip
