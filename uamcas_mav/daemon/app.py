@@ -1,14 +1,12 @@
 """``uamcas daemon``: the companion that runs UAM-CAS beside the autopilot (docs/daemon.md).
 
-A thin adapter around the pure core: MAVLink in (own state, tracks), engine steps on the
-autopilot's clock, commands out through the flight stack's handler, each confirmed by its
-COMMAND_ACK. Two ways to be paced:
-
-- free-running (a real ArduPilot or PX4, or the SITL in real or accelerated time): a step as
-  soon as new own state or tracks have been read (coalesced per burst of datagrams), at the
-  autopilot's time; a 1 Hz housekeeping tick for the heartbeat, the link watch and re-sends;
-- ``--lockstep`` with the built-in SITL: every TIMESYNC request is one step at the sim time, and
-  everything the daemon sends goes out before its TIMESYNC answer, so a run repeats exactly.
+A thin adapter around the pure core, and its composition root: ``run`` owns every resource in one
+exit stack, ``step`` orders a CAS step, and what each part returns is routed here. The parts, one
+concern each (docs/architecture.md, "The daemon's parts"): ``pacing`` (lockstep or free-running),
+``intake`` (what reaches which part), ``autopilot`` (the lock-on, the link watch), ``impostors``,
+``flights``, ``commander`` (authority -> handler -> command tracker), ``output`` (everything said),
+``health``. MAVLink in (own state, tracks), engine steps on the autopilot's clock, commands out through
+the flight stack's handler, each confirmed by its COMMAND_ACK.
 """
 
 from __future__ import annotations
