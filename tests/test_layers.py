@@ -6,7 +6,6 @@ and in docs/architecture.md ("Layers")."""
 from __future__ import annotations
 
 import ast
-from collections import defaultdict
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -87,19 +86,19 @@ def test_no_module_imports_a_package_above_its_own() -> None:
     assert upward == [], "\n".join(upward)
 
 
-def test_no_import_circle() -> None:
-    edges = graph()
+def circles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles (strongly connected components of more than one module), by Tarjan."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
     on: set[str] = set()
-    circles: list[list[str]] = []
+    found: list[list[str]] = []
 
-    def visit(v: str) -> None:  # Tarjan's strongly connected components
+    def visit(v: str) -> None:
         index[v] = low[v] = len(index)
         stack.append(v)
         on.add(v)
-        for w in edges[v]:
+        for w in edges.get(v, ()):
             if w not in index:
                 visit(w)
                 low[v] = min(low[v], low[w])
@@ -114,12 +113,16 @@ def test_no_import_circle() -> None:
                 if w == v:
                     break
             if len(comp) > 1:
-                circles.append(sorted(comp))
+                found.append(sorted(comp))
 
-    for v in edges:
+    for v in list(edges):
         if v not in index:
             visit(v)
-    assert circles == [], circles
+    return found
+
+
+def test_no_import_circle() -> None:
+    assert circles(graph()) == []
 
 
 def test_the_check_sees_a_circle_and_an_upward_import(tmp_path) -> None:
@@ -134,5 +137,6 @@ def test_the_check_sees_a_circle_and_an_upward_import(tmp_path) -> None:
     b = imports("uamcas_mav.core.b", known["uamcas_mav.core.b"], known)
     assert a == {"uamcas_mav.core.b", "uamcas_mav.runner.c"} and b == {"uamcas_mav.core.a"}
     assert layer("uamcas_mav.runner.c") > layer("uamcas_mav.core.a")
-    edges = defaultdict(set, {"uamcas_mav.core.a": a, "uamcas_mav.core.b": b})
-    assert "uamcas_mav.core.a" in edges["uamcas_mav.core.b"] and "uamcas_mav.core.b" in edges["uamcas_mav.core.a"]
+    edges = {"uamcas_mav.core.a": a, "uamcas_mav.core.b": b, "uamcas_mav.runner.c": set()}
+    assert circles(edges) == [["uamcas_mav.core.a", "uamcas_mav.core.b"]]  # the TYPE_CHECKING import counts
+    assert circles({**edges, "uamcas_mav.core.b": set()}) == []

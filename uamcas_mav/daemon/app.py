@@ -143,8 +143,7 @@ class Daemon:
         self.stats: Counter[str] = Counter()
         self.gc = GcPauses()  # timed from the link's opening (start-up's collections are no decision's)
         self.out = Output(self.codec.mav, at_once=not lockstep, stats=self.stats)
-        self.intake = Intake(self.stats, lambda: self.session.system,
-                             lambda msg_id: self.streams.seen(msg_id, self._timer()),
+        self.intake = Intake(self.stats, lambda: self.session.system, self.streams.seen, self.pacing.clock,
                              lambda msg, link: self.own.update(msg))  # fmt: skip
         self._register_handlers()
         self.commander = Commander(self.out, self.own, self.missions, self.frame, timer=self._timer, now=self._now,

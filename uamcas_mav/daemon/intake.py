@@ -30,12 +30,13 @@ class Intake:
         self,
         stats: Counter[str],
         system: Callable[[], int | None],
-        seen: Callable[[int], None],
+        seen: Callable[[int, float], None],
+        clock: Callable[[], float],
         default: Handler,
     ) -> None:
         self.stats = stats  # the daemon's: before_autopilot, other_system, <message>_other_component
         self._system = system  # the autopilot's system, once locked on
-        self._seen = seen  # a message id arrived (the streams' rates)
+        self._seen, self._clock = seen, clock  # a message id arrived at that time (the streams' rates)
         self._default = default
         self.handlers: dict[str, Handler] = {}
 
@@ -65,5 +66,5 @@ class Intake:
         t = msg.get_type()
         if not self.admitted(t, msg.get_srcSystem(), msg.get_srcComponent()):
             return
-        self._seen(msg.get_msgId())
+        self._seen(msg.get_msgId(), self._clock())
         self.handlers.get(t, self._default)(msg, link)

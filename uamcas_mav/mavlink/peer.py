@@ -104,27 +104,28 @@ class PeerGate:
             self._window_s = now_s
             self._looks.clear()
         whole, _ = frames(datagram)
-        verdict = "not_mavlink"  # until a frame has a good CRC
+        well_formed = False  # a frame with a good CRC: the datagram is MAVLink
+        why: str | None = None  # the last candidate's refusal (the signature's, or its looks spent)
         ids, verifier = self.rule.ids, self._verifier()
         for frame in whole:  # the header and the CRC of every frame: cheap, so never bounded
             msgid = frame[5] if frame[0] == M.PROTOCOL_MARKER_V1 else frame[7] | frame[8] << 8 | frame[9] << 16
             if not _well_formed(frame, msgid):
                 continue
+            well_formed = True
             if msgid not in ids:
-                verdict = self.rule.refusal if verdict == "not_mavlink" else verdict
                 continue
             if self._looks[addr] >= LOOKS_PER_ADDRESS_S:  # the signature and the decode: bounded an address
-                verdict = "not_examined"
+                why = "not_examined"
                 break
             self._looks[addr] += 1
             if verifier is not None and (v := verifier.check(frame)) not in ("signed", "unsigned"):
-                verdict = _VERDICT.get(v, v)
+                why = _VERDICT.get(v, v)
                 continue
             msgs = self._codec.decode(frame)
             if msgs and self.rule.accepts(msgs[0]):
                 return None
-            verdict = self.rule.refusal if verdict == "not_mavlink" else verdict
-        return self._refused(verdict, addr, now_s)
+        reason = why or (self.rule.refusal if well_formed else "not_mavlink")
+        return self._refused(reason, addr, now_s)
 
     def _refused(self, reason: str, addr: tuple[str, int], now_s: float) -> str:
         self.counts[reason] += 1
